@@ -1,0 +1,31 @@
+# dwd: every target creates .venv and installs the project into it when missing.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: venv generate test lint bench clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[sim,dev]'
+	@touch $(STAMP)
+
+generate: $(STAMP)
+	$(PY) -m dwd_codegen generate
+
+test: $(STAMP) generate
+	$(PY) -m ruff check .
+	$(PY) -m pytest
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+
+bench: $(STAMP) generate
+	$(VENV)/bin/dwd bench compute
+
+clean:
+	rm -rf generated/*/ .pytest_cache
