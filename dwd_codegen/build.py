@@ -1,0 +1,165 @@
+"""Generate, compile and describe one module: C source, hashed shared library, manifest.json.
+
+A module is rebuilt only when its YAML or the generator itself changed (the
+manifest records both hashes). The library's file name carries the hash of its
+C source, because dlopen hands back the old image for a path it loaded before.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import shutil
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+from dwd_codegen.errors import BuildError
+from dwd_codegen.manifest_params import module_params, motor_unit_params
+from dwd_codegen.spec import ModuleSpec, MotorUnitSpec, Spec
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+CFLAGS = ("-O3", "-shared", "-fPIC", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY",
+          "-fno-math-errno")
+_C_INT, _C_REAL, _INT_BYTES, _REAL_BYTES = "long long int", "double", 8, 8
+
+
+def generator_sha256() -> str:
+    """Hash of the generator's own sources, CasADi's version and the compiler flags."""
+    h = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    h.update(ca.__version__.encode())
+    h.update(" ".join(CFLAGS).encode())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class Pending:
+    """A module whose C source is written and whose library still has to be compiled."""
+
+    spec: Spec
+    folder: Path
+    source: Path | None
+    library: Path | None
+    manifest: dict
+    started: float
+
+
+def is_current(spec: Spec, folder: Path, generator: str) -> bool:
+    path = folder / "manifest.json"
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    if (manifest.get("schema") != SCHEMA_VERSION
+            or manifest.get("yaml", {}).get("sha256") != spec.yaml_sha256
+            or manifest.get("generator_sha256") != generator):
+        return False
+    lib = manifest.get("library")
+    return lib is None or (folder / lib).is_file()
+
+
+def _signature(f: ca.Function) -> dict:
+    def io(n: int, name, sparsity) -> list[dict]:
+        return [{"name": name(i), "shape": [sparsity(i).size1(), sparsity(i).size2()]}
+                for i in range(n)]
+    return {"inputs": io(f.n_in(), f.name_in, f.sparsity_in),
+            "outputs": io(f.n_out(), f.name_out, f.sparsity_out)}
+
+
+def _abi_footer(module: str) -> str:
+    """Extra exported symbols the loader checks against the manifest (sizes, identity)."""
+    return (
+        "\n/* dwd: ABI sizes and identity, checked by the runtime loader */\n"
+        "CASADI_SYMBOL_EXPORT int dwd_int_bytes(void) { return (int)sizeof(casadi_int); }\n"
+        "CASADI_SYMBOL_EXPORT int dwd_real_bytes(void) { return (int)sizeof(casadi_real); }\n"
+        f'CASADI_SYMBOL_EXPORT const char* dwd_module(void) {{ return "{module}"; }}\n')
+
+
+def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
+    """Build the model, write the C source and the manifest draft (no compiling yet)."""
+    started = time.perf_counter()
+    folder.mkdir(parents=True, exist_ok=True)
+    manifest = {
+        "schema": SCHEMA_VERSION, "module": spec.name, "kind": spec.kind,
+        "yaml": {"file": yaml_rel, "sha256": spec.yaml_sha256},
+        "generator_sha256": generator, "casadi_version": ca.__version__,
+        "abi": {"int_bytes": _INT_BYTES, "real_bytes": _REAL_BYTES,
+                "casadi_int": _C_INT, "casadi_real": _C_REAL},
+        "library": None, "c_source": None, "functions": {},
+    }
+    if isinstance(spec, MotorUnitSpec):
+        manifest["params"] = motor_unit_params(spec)
+        return Pending(spec, folder, None, None, manifest, started)
+    from dwd_codegen.actuation import check_actuation
+    from dwd_codegen.functions import module_functions
+    from dwd_codegen.model import build
+
+    model = build(spec)
+    problems = check_actuation(spec, model)
+    if problems:
+        from dwd_codegen.errors import SpecError
+
+        raise SpecError(problems)
+    functions = module_functions(spec, model)
+    cg = ca.CodeGenerator(f"{spec.name}.c", {"casadi_int": _C_INT, "casadi_real": _C_REAL,
+                                             "with_header": False, "verbose": False})
+    for f in functions:
+        cg.add(f)
+    tmp = folder / f"{spec.name}.c"
+    cg.generate(str(folder) + "/")
+    text = tmp.read_text() + _abi_footer(spec.name)
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    source = folder / f"{spec.name}-{digest}.c"
+    tmp.unlink()
+    source.write_text(text)
+    library = folder / f"lib{spec.name}-{digest}.so"
+    manifest.update(library=library.name, c_source=source.name,
+                    functions={f.name(): _signature(f) for f in functions},
+                    params=module_params(spec, model))
+    return Pending(spec, folder, source, library, manifest, started)
+
+
+def compile_start(p: Pending) -> subprocess.Popen | None:
+    if p.source is None:
+        return None
+    compiler = shutil.which("gcc") or shutil.which("cc")
+    if compiler is None:
+        raise BuildError("no C compiler found: install gcc (the build step needs it; the robot "
+                         "computer does not)")
+    cmd = [compiler, *CFLAGS, "-o", str(p.library) + ".tmp", str(p.source), "-lm"]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def finish(p: Pending, proc: subprocess.Popen | None) -> float:
+    """Wait for the compiler, move the library into place, write the manifest, prune old files."""
+    if proc is not None:
+        out, _ = proc.communicate()
+        if proc.returncode != 0:
+            raise BuildError(f"{p.spec.name}: gcc failed on {p.source.name}:\n{out.strip()}")
+        Path(str(p.library) + ".tmp").replace(p.library)
+    keep = {"manifest.json", p.manifest["library"], p.manifest["c_source"]} | {
+        name for name in p.manifest.get("extra_files", [])}
+    for old in p.folder.iterdir():
+        if old.is_file() and old.name not in keep and (old.suffix in (".so", ".c", ".tmp")):
+            old.unlink()
+    (p.folder / "manifest.json.tmp").write_text(json.dumps(p.manifest, indent=1))
+    (p.folder / "manifest.json.tmp").replace(p.folder / "manifest.json")
+    return time.perf_counter() - p.started
+
+
+def spec_kind_order(spec: Spec) -> int:
+    """Motor-unit first, so its manifest exists before the modules that use it."""
+    return 0 if isinstance(spec, MotorUnitSpec) else 1
+
+
+__all__ = ["SCHEMA_VERSION", "ModuleSpec", "Pending", "compile_start", "finish",
+           "generator_sha256", "is_current", "prepare"]

@@ -1,0 +1,427 @@
+"""Module descriptions: YAML → frozen dataclasses, with every problem reported by key path.
+
+Two kinds of file: the motor-unit (motors, winding radius, limits, detacher slots)
+and body modules (arms and end-effectors: masters, links, wires, calibration, gains).
+Semantic checks that need more than one key live in `checks.py`; the check that
+the wires can move every master joint both ways needs the model (`actuation.py`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from dwd_codegen.errors import Problem, SpecError
+from dwd_codegen.schema import Reader
+
+ORIGIN = (0.0, 0.0, 0.0)
+BASE = "base"  # the module's mounting frame: the detacher it attaches through
+
+
+@dataclass(frozen=True)
+class Motor:
+    name: str
+    can_id: int
+    sign: int
+    model: str
+
+
+@dataclass(frozen=True)
+class MotorUnitSpec:
+    name: str
+    source: str
+    yaml_sha256: str
+    host_id: int
+    can_timeout_ms: int
+    winding_radius_m: float
+    torque_peak_nm: float
+    torque_rated_nm: float
+    tension_min_n: float
+    tension_max_n: float
+    motors: tuple[Motor, ...]
+    slots: tuple[tuple[int, str | None], ...]  # detacher slot → motor name (None: spare)
+
+    kind = "motor_unit"
+
+    def motor_of_slot(self, slot: int) -> str | None:
+        return dict(self.slots).get(slot)
+
+
+@dataclass(frozen=True)
+class Master:
+    """A joint coordinate the estimator solves for; slave joints follow it."""
+
+    name: str
+    type: str  # revolute | prismatic
+    lo: float
+    hi: float
+
+
+@dataclass(frozen=True)
+class Spring:
+    stiffness: float  # N m/rad or N/m
+    rest: float       # joint value where the element is unloaded
+    kind: str         # spring (pushes both ways) | band (pull only, must stay stretched)
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A physical joint: `value = ratio * master + offset`, about/along `axis` in its link frame."""
+
+    name: str
+    type: str
+    axis: tuple[float, float, float]
+    master: str
+    ratio: float
+    offset: float
+    spring: Spring | None
+    damping: float
+
+
+@dataclass(frozen=True)
+class Link:
+    name: str
+    parent: str
+    pos: tuple[float, float, float]
+    rpy: tuple[float, float, float]
+    joints: tuple[Joint, ...]
+    mass_kg: float
+    com: tuple[float, float, float]
+    inertia: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Point:
+    link: str
+    pos: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Branch:
+    divisor: float
+    path: tuple[Point, ...]
+
+
+@dataclass(frozen=True)
+class Wire:
+    name: str
+    slot: int | None
+    branches: tuple[Branch, ...]
+
+
+@dataclass(frozen=True)
+class EeMount:
+    """Where an arm carries its arm-ee detacher, and which slot its Bowden wire uses."""
+
+    link: str
+    pos: tuple[float, float, float]
+    rpy: tuple[float, float, float]
+    wire_slot: int
+
+
+@dataclass(frozen=True)
+class Calibration:
+    method: str  # joint_limit | gravity
+    q0: tuple[float, ...]
+    tension_n: float
+    settle_s: float
+
+
+@dataclass(frozen=True)
+class Control:
+    kp: tuple[float, ...]
+    kd: tuple[float, ...]
+    ki: tuple[float, ...]
+    i_limit: tuple[float, ...]
+    lam: tuple[float, ...]
+    est_tol: float
+    est_max_iter: int
+    modes: tuple[str, ...]
+    tension_levels_n: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class ModuleSpec:
+    name: str
+    kind: str  # arm | end_effector
+    source: str
+    yaml_sha256: str
+    masters: tuple[Master, ...]
+    links: tuple[Link, ...]
+    wires: tuple[Wire, ...]
+    ee_mount: EeMount | None
+    tension_min_n: float | None
+    tension_max_n: float | None
+    calibration: Calibration
+    control: Control
+
+    @property
+    def master_names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.masters)
+
+
+Spec = MotorUnitSpec | ModuleSpec
+
+
+def load(path: str | Path) -> Spec:
+    """Read and type one description; raises SpecError listing every problem."""
+    path = Path(path)
+    shown = str(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise SpecError([Problem(shown, "(file)", f"cannot read: {exc.strerror}")]) from None
+    try:
+        data = yaml.safe_load(raw)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "(file)"
+        what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise SpecError([Problem(shown, where, f"YAML syntax error: {what}")]) from None
+    top = Reader(shown, "", data)
+    sha = hashlib.sha256(raw).hexdigest()
+    if not isinstance(data, dict):
+        top.fail("expected a mapping at the top of the file (name:, kind:, ...)")
+        raise SpecError(top.problems)
+    kind = top.get("kind").string(("motor_unit", "arm", "end_effector"))
+    if kind == "motor_unit":
+        spec: Spec = _motor_unit(top, sha)
+    elif kind in ("arm", "end_effector"):
+        spec = _module(top, kind, sha)
+    else:
+        raise SpecError(top.problems)
+    if top.problems:
+        raise SpecError(top.problems)
+    from dwd_codegen.checks import check_spec  # cross-key checks, same problem list
+
+    check_spec(spec, top)
+    if top.problems:
+        raise SpecError(top.problems)
+    return spec
+
+
+# -- motor unit ------------------------------------------------------------------------
+
+def _motor_unit(top: Reader, sha: str) -> MotorUnitSpec:
+    top.mapping({"description"}, {"name", "kind", "host_id", "can_timeout_ms",
+                                   "winding_radius_m", "torque_limit_nm", "tension_limit_n",
+                                   "motors", "motor_arm_detacher"})
+    torque = top.get("torque_limit_nm")
+    torque.mapping(set(), {"peak", "rated"})
+    tension = top.get("tension_limit_n")
+    tension.mapping(set(), {"min", "max"})
+    motors = []
+    for m in top.get("motors").items():
+        m.mapping({"model"}, {"name", "can_id", "sign"})
+        sign = m.get("sign").integer(-1, 1)
+        if sign == 0:
+            m.get("sign").fail("direction sign must be 1 or -1")
+        model = m.get("model").string(("RS00", "RS01", "RS02", "RS03", "RS04", "RS05", "RS06")
+                                      ) if m.has("model") else "RS00"
+        motors.append(Motor(m.get("name").string(), m.get("can_id").integer(1, 127), sign, model))
+    slots = []
+    detacher = top.get("motor_arm_detacher")
+    detacher.mapping(set(), {"slots"})
+    for s in detacher.get("slots").items():
+        s.mapping(set(), {"slot", "motor"})
+        motor = s.get("motor").string() if s.get("motor").value is not None else None
+        slots.append((s.get("slot").integer(0, 5), motor))
+    return MotorUnitSpec(
+        name=top.get("name").string(), source=top.file, yaml_sha256=sha,
+        host_id=top.get("host_id").integer(0, 255),
+        can_timeout_ms=top.get("can_timeout_ms").integer(0, 100000),
+        winding_radius_m=top.get("winding_radius_m").number(positive=True, maximum=0.2,
+                                                            unit="m"),
+        torque_peak_nm=torque.get("peak").number(positive=True, unit="N m"),
+        torque_rated_nm=torque.get("rated").number(positive=True, unit="N m"),
+        tension_min_n=tension.get("min").number(minimum=0.0, unit="N"),
+        tension_max_n=tension.get("max").number(positive=True, unit="N"),
+        motors=tuple(motors), slots=tuple(slots))
+
+
+# -- body modules ----------------------------------------------------------------------
+
+def _module(top: Reader, kind: str, sha: str) -> ModuleSpec:
+    allowed = {"description", "tension_limit_n"} | ({"ee_mount"} if kind == "arm" else set())
+    top.mapping(allowed, {"name", "kind", "masters", "links", "wires", "calibration", "control"})
+    masters = tuple(_master(r) for r in top.get("masters").items())
+    names = [m.name for m in masters]
+    links = tuple(_link(r) for r in top.get("links").items())
+    wires = tuple(_wire(r, kind) for r in top.get("wires").items())
+    ee_mount = None
+    if kind == "arm":
+        if top.has("ee_mount"):
+            r = top.get("ee_mount")
+            r.mapping({"rpy"}, {"link", "pos", "wire_slot"})
+            ee_mount = EeMount(r.get("link").string(), r.get("pos").vector(3, "m"),
+                               _rpy(r), r.get("wire_slot").integer(0, 5))
+        else:
+            top.get("ee_mount").fail("missing required key (an arm carries the arm-ee detacher)")
+    tmin = tmax = None
+    if top.has("tension_limit_n"):
+        t = top.get("tension_limit_n")
+        t.mapping(set(), {"min", "max"})
+        tmin = t.get("min").number(minimum=0.0, unit="N")
+        tmax = t.get("max").number(positive=True, unit="N")
+    return ModuleSpec(
+        name=top.get("name").string(), kind=kind, source=top.file, yaml_sha256=sha,
+        masters=masters, links=links, wires=wires, ee_mount=ee_mount,
+        tension_min_n=tmin, tension_max_n=tmax,
+        calibration=_calibration(top.get("calibration"), names),
+        control=_control(top.get("control"), names, kind))
+
+
+def _master(r: Reader) -> Master:
+    r.mapping(set(), {"name", "type", "range"})
+    jtype = r.get("type").string(("revolute", "prismatic"))
+    unit = "rad" if jtype == "revolute" else "m"
+    lo, hi = r.get("range").vector(2, unit)
+    if lo >= hi:
+        r.get("range").fail(f"empty or inverted range [{lo}, {hi}]; write [lower, upper]")
+    elif jtype == "revolute" and max(abs(lo), abs(hi)) > 2 * math.pi:
+        r.get("range").fail(f"[{lo}, {hi}] is beyond ±2π: give revolute ranges in radians "
+                            "(pi/4 is accepted), not degrees")
+    elif jtype == "prismatic" and max(abs(lo), abs(hi)) > 2.0:
+        r.get("range").fail(f"[{lo}, {hi}] is beyond ±2 m: give prismatic ranges in metres")
+    return Master(r.get("name").string(), jtype, lo, hi)
+
+
+def _rpy(r: Reader) -> tuple[float, float, float]:
+    return r.get("rpy").vector(3, "rad") if r.has("rpy") else ORIGIN
+
+
+def _link(r: Reader) -> Link:
+    r.mapping({"rpy", "joints", "mass"}, {"name", "parent", "pos"})
+    name = r.get("name").string()
+    joints = []
+    if r.has("joints"):
+        for i, j in enumerate(r.get("joints").items()):
+            joints.append(_joint(j, f"{name}_j{i}"))
+    mass, com, inertia = 0.0, ORIGIN, ORIGIN
+    if r.has("mass"):
+        m = r.get("mass")
+        m.mapping({"com", "inertia"}, {"kg"})
+        mass = m.get("kg").number(minimum=0.0, maximum=100.0, unit="kg")
+        com = m.get("com").vector(3, "m") if m.has("com") else ORIGIN
+        inertia = m.get("inertia").vector(3, "kg m²", minimum=0.0) if m.has("inertia") else (
+            _default_inertia(mass))
+    return Link(name, r.get("parent").string(), r.get("pos").vector(3, "m"), _rpy(r),
+                tuple(joints), mass, com, inertia)
+
+
+def _default_inertia(mass: float) -> tuple[float, float, float]:
+    """A small sphere's inertia for a link given only a mass (simulator needs one)."""
+    i = 0.4 * mass * 0.01 ** 2
+    return (i, i, i)
+
+
+def _joint(r: Reader, default_name: str) -> Joint:
+    r.mapping({"name", "ratio", "offset", "spring", "damping"}, {"master", "type", "axis"})
+    jtype = r.get("type").string(("revolute", "prismatic"))
+    axis = r.get("axis").vector(3)
+    norm = math.sqrt(sum(a * a for a in axis))
+    if not norm > 1e-9:
+        r.get("axis").fail("axis has zero length; give a direction like [0, 1, 0]")
+        norm = 1.0
+    spring = None
+    if r.has("spring"):
+        s = r.get("spring")
+        s.mapping({"kind"}, {"stiffness", "rest"})
+        unit = "N m/rad" if jtype == "revolute" else "N/m"
+        spring = Spring(s.get("stiffness").number(minimum=0.0, unit=unit),
+                        s.get("rest").number(unit="rad" if jtype == "revolute" else "m"),
+                        s.get("kind").string(("spring", "band")) if s.has("kind") else "spring")
+    return Joint(
+        name=r.get("name").string() if r.has("name") else default_name,
+        type=jtype, axis=tuple(a / norm for a in axis), master=r.get("master").string(),
+        ratio=r.get("ratio").number() if r.has("ratio") else 1.0,
+        offset=r.get("offset").number() if r.has("offset") else 0.0,
+        spring=spring,
+        damping=r.get("damping").number(minimum=0.0) if r.has("damping") else 0.0)
+
+
+def _point(r: Reader) -> Point:
+    r.mapping(set(), {"link", "pos"})
+    return Point(r.get("link").string(), r.get("pos").vector(3, "m"))
+
+
+def _path(r: Reader) -> tuple[Point, ...]:
+    points = tuple(_point(p) for p in r.items())
+    if isinstance(r.value, list) and len(r.value) < 2:
+        r.fail("a wire path needs at least two routing points (from the detacher to the link)")
+    return points
+
+
+def _wire(r: Reader, kind: str) -> Wire:
+    required = {"name"} | ({"slot"} if kind == "arm" else set())
+    r.mapping({"path", "branches", "slot"}, required)
+    if r.has("path") == r.has("branches"):
+        r.fail("give exactly one of 'path' (one strand) or 'branches' (a common pulley)")
+        return Wire(r.get("name").string(), None, ())
+    if r.has("path"):
+        branches = (Branch(1.0, _path(r.get("path"))),)
+    else:
+        branches = []
+        for b in r.get("branches").items():
+            b.mapping(set(), {"divisor", "path"})
+            branches.append(Branch(b.get("divisor").number(positive=True), _path(b.get("path"))))
+        branches = tuple(branches)
+    slot = None
+    if r.has("slot"):
+        if kind != "arm":
+            r.get("slot").fail("an end-effector's wire has no slot: it runs through the arm's "
+                               "ee_mount.wire_slot; remove this key")
+        else:
+            slot = r.get("slot").integer(0, 5)
+    return Wire(r.get("name").string(), slot, branches)
+
+
+def _per_master(r: Reader, names: list[str], minimum: float = 0.0) -> tuple[float, ...]:
+    """A gain given once for every master, or as a mapping master → value."""
+    if isinstance(r.value, dict):
+        r.mapping(set(), set(names))
+        return tuple(r.get(n).number(minimum=minimum) for n in names)
+    value = r.number(minimum=minimum)
+    return (value,) * len(names)
+
+
+def _calibration(r: Reader, names: list[str]) -> Calibration:
+    r.mapping({"settle_s"}, {"method", "q0", "tension_n"})
+    q0 = r.get("q0")
+    values: tuple[float, ...] = ()
+    if q0.mapping(set(), set(names)):
+        values = tuple(q0.get(n).number() for n in names)
+    return Calibration(r.get("method").string(("joint_limit", "gravity")), values,
+                       r.get("tension_n").number(positive=True, unit="N"),
+                       r.get("settle_s").number(positive=True, unit="s")
+                       if r.has("settle_s") else 2.0)
+
+
+def _control(r: Reader, names: list[str], kind: str) -> Control:
+    allowed = {"ki", "i_limit", "estimator"} | (
+        {"modes", "tension_levels_n"} if kind == "end_effector" else set())
+    r.mapping(allowed, {"kp", "kd", "lambda"})
+    tol, max_iter = 1e-12, 30
+    if r.has("estimator"):
+        e = r.get("estimator")
+        e.mapping({"tol", "max_iter"})
+        tol = e.get("tol").number(positive=True) if e.has("tol") else tol
+        max_iter = e.get("max_iter").integer(1, 1000) if e.has("max_iter") else max_iter
+    zero = (0.0,) * len(names)
+    modes: tuple[str, ...] = ("position",)
+    levels: tuple[float, ...] = ()
+    if kind == "end_effector":
+        modes = tuple(m.string(("tension", "width", "position")) for m in r.get("modes").items()
+                      ) if r.has("modes") else ("tension",)
+        levels = tuple(v.number(minimum=0.0, unit="N") for v in r.get("tension_levels_n").items()
+                       ) if r.has("tension_levels_n") else ()
+    return Control(
+        kp=_per_master(r.get("kp"), names), kd=_per_master(r.get("kd"), names),
+        ki=_per_master(r.get("ki"), names) if r.has("ki") else zero,
+        i_limit=_per_master(r.get("i_limit"), names) if r.has("i_limit") else zero,
+        lam=_per_master(r.get("lambda"), names), est_tol=tol, est_max_iter=max_iter,
+        modes=modes, tension_levels_n=levels)

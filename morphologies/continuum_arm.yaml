@@ -1,0 +1,103 @@
+# Continuum arm (paper: Continuum Arm Design): seven identical units, each a
+# spring between two triangular plates. Pitch, yaw and axial translation of all
+# seven units are slaves of three master joints: the paper's equal-angle
+# assumption that makes the underactuated arm estimable. Three wires run
+# through the plates' sliding points to the winding point on the last plate;
+# the springs are the antagonist of the axial compression all wires share.
+# From the paper: seven units, three wires, master/slave joints, 450 N tension.
+# Chosen here (the paper gives none): 45 mm plate spacing, sliding points on a
+# 30 mm radius at 90°/210°/330°, ±0.2 rad bending per unit, 8 mm compression
+# per unit, 8 N m/rad bending and 2e4 N/m axial spring rates, a 2 mm preload
+# of the axial spring against the wrapping constraint, 40 g per unit, gains.
+name: continuum_arm
+kind: arm
+masters:
+  - {name: pitch, type: revolute, range: [-0.2, 0.2]}        # per unit
+  - {name: yaw, type: revolute, range: [-0.2, 0.2]}          # per unit
+  - {name: extension, type: prismatic, range: [-0.008, 0.0]} # per unit; 0 = against the stop
+links:
+  - name: unit1
+    parent: base
+    pos: [0, 0, -0.045]
+    joints: &unit_joints
+      - {master: pitch, type: revolute, axis: [0, 1, 0], spring: {stiffness: 8.0, rest: 0.0}, damping: 0.05}
+      - {master: yaw, type: revolute, axis: [1, 0, 0], spring: {stiffness: 8.0, rest: 0.0}, damping: 0.05}
+      - {master: extension, type: prismatic, axis: [0, 0, -1], spring: {stiffness: 20000.0, rest: 0.002}, damping: 20.0}
+    mass: &unit_mass {kg: 0.04, com: [0, 0, 0], inertia: [1.0e-5, 1.0e-5, 2.0e-5]}
+  - name: unit2
+    parent: unit1
+    pos: [0, 0, -0.045]
+    joints: *unit_joints
+    mass: *unit_mass
+  - name: unit3
+    parent: unit2
+    pos: [0, 0, -0.045]
+    joints: *unit_joints
+    mass: *unit_mass
+  - name: unit4
+    parent: unit3
+    pos: [0, 0, -0.045]
+    joints: *unit_joints
+    mass: *unit_mass
+  - name: unit5
+    parent: unit4
+    pos: [0, 0, -0.045]
+    joints: *unit_joints
+    mass: *unit_mass
+  - name: unit6
+    parent: unit5
+    pos: [0, 0, -0.045]
+    joints: *unit_joints
+    mass: *unit_mass
+  - name: unit7
+    parent: unit6
+    pos: [0, 0, -0.045]
+    joints: *unit_joints
+    mass: *unit_mass
+wires:
+  - name: w_a                  # sliding points at 90°
+    slot: 0
+    path:
+      - {link: base, pos: [0.0, 0.03, 0]}
+      - {link: unit1, pos: [0.0, 0.03, 0]}
+      - {link: unit2, pos: [0.0, 0.03, 0]}
+      - {link: unit3, pos: [0.0, 0.03, 0]}
+      - {link: unit4, pos: [0.0, 0.03, 0]}
+      - {link: unit5, pos: [0.0, 0.03, 0]}
+      - {link: unit6, pos: [0.0, 0.03, 0]}
+      - {link: unit7, pos: [0.0, 0.03, 0]}
+  - name: w_b                  # sliding points at 210°
+    slot: 1
+    path:
+      - {link: base, pos: [-0.025981, -0.015, 0]}
+      - {link: unit1, pos: [-0.025981, -0.015, 0]}
+      - {link: unit2, pos: [-0.025981, -0.015, 0]}
+      - {link: unit3, pos: [-0.025981, -0.015, 0]}
+      - {link: unit4, pos: [-0.025981, -0.015, 0]}
+      - {link: unit5, pos: [-0.025981, -0.015, 0]}
+      - {link: unit6, pos: [-0.025981, -0.015, 0]}
+      - {link: unit7, pos: [-0.025981, -0.015, 0]}
+  - name: w_c                  # sliding points at 330°
+    slot: 2
+    path:
+      - {link: base, pos: [0.025981, -0.015, 0]}
+      - {link: unit1, pos: [0.025981, -0.015, 0]}
+      - {link: unit2, pos: [0.025981, -0.015, 0]}
+      - {link: unit3, pos: [0.025981, -0.015, 0]}
+      - {link: unit4, pos: [0.025981, -0.015, 0]}
+      - {link: unit5, pos: [0.025981, -0.015, 0]}
+      - {link: unit6, pos: [0.025981, -0.015, 0]}
+      - {link: unit7, pos: [0.025981, -0.015, 0]}
+ee_mount: {link: unit7, pos: [0, 0, -0.01], wire_slot: 3}
+calibration:
+  method: gravity                # hangs straight under gravity at a light tension
+  q0: {pitch: 0.0, yaw: 0.0, extension: 0.0}
+  tension_n: 8
+  settle_s: 3.0
+control:
+  kp: {pitch: 20.0, yaw: 20.0, extension: 5000.0}   # N m/rad, N m/rad, N/m
+  kd: {pitch: 0.5, yaw: 0.5, extension: 100.0}
+  ki: {pitch: 4.0, yaw: 4.0, extension: 0.0}
+  i_limit: {pitch: 1.0, yaw: 1.0, extension: 0.0}
+  lambda: {pitch: 1.0e5, yaw: 1.0e5, extension: 1.0e3}
+  estimator: {tol: 1.0e-14, max_iter: 30}

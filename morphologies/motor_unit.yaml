@@ -1,0 +1,26 @@
+# The shared motor-unit: four RobStride RS00 motors behind the motor-arm detacher.
+# From the paper: four RS00 QDD motors, 16 mm winding radius, 450 N maximum wire
+# tension, up to six Wire Detach Units on one detacher. From the RS00 manual:
+# 14 N m peak and 5 N m rated torque (the paper says 15 N m peak), host id 0xFD.
+# Chosen here (the paper gives none): CAN ids 1-4, winding directions, the 5 N
+# minimum tension that keeps wires taut, the slot-to-motor map, canTimeout.
+name: motor_unit
+kind: motor_unit
+host_id: 0xFD
+can_timeout_ms: 200        # a motor drops to reset mode 0.2 s after the host goes silent
+winding_radius_m: 0.016
+torque_limit_nm: {peak: 14.0, rated: 5.0}
+tension_limit_n: {min: 5.0, max: 450.0}
+motors:
+  - {name: m1, can_id: 1, sign: 1, model: RS00}
+  - {name: m2, can_id: 2, sign: -1, model: RS00}   # mounted mirrored: winds the other way
+  - {name: m3, can_id: 3, sign: 1, model: RS00}
+  - {name: m4, can_id: 4, sign: -1, model: RS00}   # drives the end-effector wire
+motor_arm_detacher:
+  slots:                    # six Wire Detach Units around the detacher, 60° each
+    - {slot: 0, motor: m1}
+    - {slot: 1, motor: m2}
+    - {slot: 2, motor: m3}
+    - {slot: 3, motor: m4}
+    - {slot: 4, motor: null}   # spare: no motor behind it
+    - {slot: 5, motor: null}

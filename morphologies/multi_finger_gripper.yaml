@@ -1,0 +1,118 @@
+# Three-finger gripper (paper: Multi-Fingered Gripper Design): three
+# underactuated fingers of three joints each, closed by a single wire that a
+# common pulley in the arm-ee detacher splits over the three fingers (each
+# branch counts one third of the motor's wire travel), opened by elastic bands.
+# For estimation the nine joints follow one master, `close`, with fixed
+# ratios (proximal 1.0, middle 0.8, distal 0.6); the simulator lets each
+# finger adapt on its own.
+# Chosen here (the paper gives none): finger bases on a 30 mm radius at
+# 0°/120°/240°, phalanges 40/30/25 mm, 0–1 rad closing, 0.12 N m/rad bands
+# preloaded by 0.5 rad, 10 g phalanges, routing points, gains and tension levels.
+name: multi_finger_gripper
+kind: end_effector
+masters:
+  - {name: close, type: revolute, range: [0.0, 1.0]}
+links:
+  - name: f0_p0
+    parent: base
+    pos: [0.03, 0.0, -0.04]
+    rpy: [0, 0, 0.0]            # finger 0 at 0°; local x points outward
+    joints:
+      - {master: close, type: revolute, axis: [0, 1, 0], ratio: 1.0, damping: 0.002,
+         spring: {stiffness: 0.12, rest: -0.5, kind: band}}
+    mass: {kg: 0.01, com: [0, 0, -0.02], inertia: [2.0e-6, 2.0e-6, 5.0e-7]}
+  - name: f0_p1
+    parent: f0_p0
+    pos: [0, 0, -0.04]
+    joints:
+      - {master: close, type: revolute, axis: [0, 1, 0], ratio: 0.8, damping: 0.002,
+         spring: {stiffness: 0.12, rest: -0.5, kind: band}}
+    mass: {kg: 0.01, com: [0, 0, -0.015], inertia: [2.0e-6, 2.0e-6, 5.0e-7]}
+  - name: f0_p2
+    parent: f0_p1
+    pos: [0, 0, -0.03]
+    joints:
+      - {master: close, type: revolute, axis: [0, 1, 0], ratio: 0.6, damping: 0.002,
+         spring: {stiffness: 0.12, rest: -0.5, kind: band}}
+    mass: {kg: 0.01, com: [0, 0, -0.0125], inertia: [2.0e-6, 2.0e-6, 5.0e-7]}
+  - name: f1_p0
+    parent: base
+    pos: [-0.015, 0.025981, -0.04]
+    rpy: [0, 0, 2.094395]            # finger 1 at 120°; local x points outward
+    joints:
+      - {master: close, type: revolute, axis: [0, 1, 0], ratio: 1.0, damping: 0.002,
+         spring: {stiffness: 0.12, rest: -0.5, kind: band}}
+    mass: {kg: 0.01, com: [0, 0, -0.02], inertia: [2.0e-6, 2.0e-6, 5.0e-7]}
+  - name: f1_p1
+    parent: f1_p0
+    pos: [0, 0, -0.04]
+    joints:
+      - {master: close, type: revolute, axis: [0, 1, 0], ratio: 0.8, damping: 0.002,
+         spring: {stiffness: 0.12, rest: -0.5, kind: band}}
+    mass: {kg: 0.01, com: [0, 0, -0.015], inertia: [2.0e-6, 2.0e-6, 5.0e-7]}
+  - name: f1_p2
+    parent: f1_p1
+    pos: [0, 0, -0.03]
+    joints:
+      - {master: close, type: revolute, axis: [0, 1, 0], ratio: 0.6, damping: 0.002,
+         spring: {stiffness: 0.12, rest: -0.5, kind: band}}
+    mass: {kg: 0.01, com: [0, 0, -0.0125], inertia: [2.0e-6, 2.0e-6, 5.0e-7]}
+  - name: f2_p0
+    parent: base
+    pos: [-0.015, -0.025981, -0.04]
+    rpy: [0, 0, 4.18879]            # finger 2 at 240°; local x points outward
+    joints:
+      - {master: close, type: revolute, axis: [0, 1, 0], ratio: 1.0, damping: 0.002,
+         spring: {stiffness: 0.12, rest: -0.5, kind: band}}
+    mass: {kg: 0.01, com: [0, 0, -0.02], inertia: [2.0e-6, 2.0e-6, 5.0e-7]}
+  - name: f2_p1
+    parent: f2_p0
+    pos: [0, 0, -0.04]
+    joints:
+      - {master: close, type: revolute, axis: [0, 1, 0], ratio: 0.8, damping: 0.002,
+         spring: {stiffness: 0.12, rest: -0.5, kind: band}}
+    mass: {kg: 0.01, com: [0, 0, -0.015], inertia: [2.0e-6, 2.0e-6, 5.0e-7]}
+  - name: f2_p2
+    parent: f2_p1
+    pos: [0, 0, -0.03]
+    joints:
+      - {master: close, type: revolute, axis: [0, 1, 0], ratio: 0.6, damping: 0.002,
+         spring: {stiffness: 0.12, rest: -0.5, kind: band}}
+    mass: {kg: 0.01, com: [0, 0, -0.0125], inertia: [2.0e-6, 2.0e-6, 5.0e-7]}
+wires:
+  - name: w_close
+    branches:                    # one branch per finger from the common pulley
+      - divisor: 3
+        path:
+          - {link: base, pos: [0, 0, -0.01]}           # common pulley
+          - {link: base, pos: [0.018, 0.0, -0.035]}   # guide above finger 0
+          - {link: f0_p0, pos: [-0.008, 0, -0.03]}
+          - {link: f0_p1, pos: [-0.007, 0, -0.022]}
+          - {link: f0_p2, pos: [-0.006, 0, -0.018]}
+      - divisor: 3
+        path:
+          - {link: base, pos: [0, 0, -0.01]}           # common pulley
+          - {link: base, pos: [-0.009, 0.015588, -0.035]}   # guide above finger 1
+          - {link: f1_p0, pos: [-0.008, 0, -0.03]}
+          - {link: f1_p1, pos: [-0.007, 0, -0.022]}
+          - {link: f1_p2, pos: [-0.006, 0, -0.018]}
+      - divisor: 3
+        path:
+          - {link: base, pos: [0, 0, -0.01]}           # common pulley
+          - {link: base, pos: [-0.009, -0.015588, -0.035]}   # guide above finger 2
+          - {link: f2_p0, pos: [-0.008, 0, -0.03]}
+          - {link: f2_p1, pos: [-0.007, 0, -0.022]}
+          - {link: f2_p2, pos: [-0.006, 0, -0.018]}
+tension_limit_n: {min: 5.0, max: 150.0}
+calibration:
+  method: joint_limit           # the bands hold the fingers fully open
+  q0: {close: 0.0}
+  tension_n: 5
+  settle_s: 1.0
+control:
+  kp: 3.0           # N m/rad
+  kd: 0.05          # N m s/rad
+  lambda: 1.0e4
+  modes: [tension]
+  tension_levels_n: [10, 25, 50]
+  estimator: {tol: 1.0e-14, max_iter: 30}

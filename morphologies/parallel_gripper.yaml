@@ -1,0 +1,44 @@
+# Parallel gripper (paper: Parallel Gripper Design): two jaws on linear
+# sliders, closed by one wire from the arm-ee detacher and opened by an
+# elastic band. The jaws are coupled (one master, `close`, metres each jaw
+# travels inward); the wire pulls the left jaw over a bearing on the right.
+# Chosen here (the paper gives none): 90 mm open span, 40 mm travel per jaw,
+# the bearing position, a 400 N/m band preloaded by 20 mm (8 N at open, so the
+# 5 N minimum tension cannot close it), 50 g jaws, gains and tension levels.
+name: parallel_gripper
+kind: end_effector
+masters:
+  - {name: close, type: prismatic, range: [0.0, 0.04]}
+links:
+  - name: jaw_left
+    parent: base
+    pos: [-0.045, 0, -0.05]
+    joints:
+      - {master: close, type: prismatic, axis: [1, 0, 0], damping: 2.0,
+         spring: {stiffness: 400.0, rest: -0.02, kind: band}}
+    mass: {kg: 0.05, com: [0, 0, -0.02], inertia: [2.0e-5, 2.0e-5, 1.0e-5]}
+  - name: jaw_right
+    parent: base
+    pos: [0.045, 0, -0.05]
+    joints:
+      - {master: close, type: prismatic, axis: [-1, 0, 0], damping: 2.0}
+    mass: {kg: 0.05, com: [0, 0, -0.02], inertia: [2.0e-5, 2.0e-5, 1.0e-5]}
+wires:
+  - name: w_close
+    path:
+      - {link: base, pos: [0, 0, 0]}            # leaves the arm-ee detacher
+      - {link: base, pos: [0.055, 0, -0.05]}    # bearing beyond the right jaw
+      - {link: jaw_left, pos: [0, 0, 0]}        # anchor on the left jaw
+tension_limit_n: {min: 5.0, max: 120.0}
+calibration:
+  method: joint_limit           # the band holds the jaws fully open
+  q0: {close: 0.0}
+  tension_n: 5
+  settle_s: 1.0
+control:
+  kp: 2000.0        # N/m
+  kd: 20.0          # N s/m
+  lambda: 1.0e3
+  modes: [tension, width]
+  tension_levels_n: [10, 30, 60]   # the paper grasps by discrete tension levels
+  estimator: {tol: 1.0e-14, max_iter: 30}

@@ -1,0 +1,62 @@
+# 2-DOF rigid arm (paper: Rigid Arm Design). Shoulder and elbow rotate about y;
+# the arm hangs down (−z) from the motor-arm detacher. Three wires run from
+# detacher slots through relay points on link 1 to link 2; the end-effector
+# wire runs through a Bowden cable to the arm-ee detacher at the tip.
+# From the paper: joint ranges, three wires to link 2, 450 N maximum tension.
+# Chosen here (the paper gives none): link lengths 0.25 m and 0.20 m, masses,
+# every routing point (found by a search for the largest margin with which the
+# three wires positively span both joint torques over the whole range: about
+# 9° of angular margin and ≥ 23 mm moment arm at the worst pose), gains.
+name: rigid_arm
+kind: arm
+masters:
+  - {name: shoulder, type: revolute, range: [-pi/4, pi/4]}
+  - {name: elbow, type: revolute, range: [-0.6, pi/4]}
+links:
+  - name: link1
+    parent: base
+    pos: [0, 0, -0.08]          # shoulder axis 8 cm below the detacher
+    joints:
+      - {master: shoulder, type: revolute, axis: [0, 1, 0], damping: 0.05}
+    mass: {kg: 0.40, com: [0, 0, -0.12], inertia: [0.0025, 0.0025, 0.0002]}
+  - name: link2
+    parent: link1
+    pos: [0, 0, -0.25]          # elbow axis at the end of link 1
+    joints:
+      - {master: elbow, type: revolute, axis: [0, 1, 0], damping: 0.03}
+    mass: {kg: 0.30, com: [0, 0, -0.10], inertia: [0.0012, 0.0012, 0.0001]}
+wires:
+  - name: w_a                    # left of both joints: pulls shoulder + and elbow +
+    slot: 0
+    path:
+      - {link: base, pos: [-0.056, 0, 0]}
+      - {link: link1, pos: [-0.049, 0, -0.028]}    # relay below the shoulder
+      - {link: link1, pos: [-0.022, 0, -0.229]}    # relay above the elbow
+      - {link: link2, pos: [-0.039, 0, -0.101]}
+  - name: w_b                    # right of both joints: pulls shoulder − and elbow −
+    slot: 1
+    path:
+      - {link: base, pos: [0.055, -0.012, 0]}
+      - {link: link1, pos: [0.024, -0.012, -0.004]}
+      - {link: link1, pos: [0.036, -0.012, -0.242]}
+      - {link: link2, pos: [0.019, -0.012, -0.145]}
+  - name: w_c                    # crosses inside link 1: shoulder −, elbow +
+    slot: 2
+    path:
+      - {link: base, pos: [0.043, 0.012, 0]}
+      - {link: link1, pos: [0.026, 0.012, -0.003]}
+      - {link: link1, pos: [-0.026, 0.012, -0.246]}
+      - {link: link2, pos: [-0.011, 0.012, -0.122]}
+ee_mount: {link: link2, pos: [0, 0, -0.20], wire_slot: 3}
+calibration:
+  method: joint_limit           # w_b pulls both joints onto their lower stops
+  q0: {shoulder: -pi/4, elbow: -0.6}
+  tension_n: 30
+  settle_s: 2.0
+control:
+  kp: {shoulder: 30.0, elbow: 20.0}      # N m/rad
+  kd: {shoulder: 1.0, elbow: 0.6}        # N m s/rad
+  ki: {shoulder: 5.0, elbow: 5.0}        # N m/(rad s)
+  i_limit: {shoulder: 2.0, elbow: 2.0}   # N m: anti-windup bound of Ki∫e
+  lambda: 1.0e5                          # weight of unmet torque against ‖f‖² in the QP
+  estimator: {tol: 1.0e-14, max_iter: 30}

@@ -1,0 +1,101 @@
+"""`dwd`: the operator's command line.
+
+Verbs that need the generator or CasADi (`generate`, `check`, `bench compute`)
+run `python -m dwd_codegen …` in a subprocess, so this process — the robot's
+runtime — never imports casadi or dwd_codegen.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+from runtime.errors import DwdError
+
+GENERATED = Path("generated")
+
+
+def _codegen(args: list[str]) -> int:
+    try:
+        return subprocess.call([sys.executable, "-m", "dwd_codegen", *args])
+    except KeyboardInterrupt:
+        return 130
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    extra = ["--force"] if args.force else []
+    return _codegen(["generate", *extra, "--out", args.out, *args.files])
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    return _codegen(["check", *args.files])
+
+
+def cmd_modules(args: argparse.Namespace) -> int:
+    """List generated modules and whether each loads (current, stale, foreign)."""
+    from runtime.module import CompiledModule
+
+    root = Path(args.out)
+    folders = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    if not folders:
+        raise DwdError(f"{root}/: no generated modules; run `make generate`")
+    bad = 0
+    for folder in folders:
+        try:
+            with CompiledModule.load(folder) as m:
+                dims = (f"{m.n_masters} masters, {m.n_wires} wires, "
+                        f"{len(m.functions)} functions" if m.functions else "parameters only")
+                print(f"{m.name:22s} {m.kind:13s} ok     {dims}")
+        except DwdError as exc:
+            bad += 1
+            print(f"{folder.name:22s} {'':13s} REFUSED {exc}")
+    return 2 if bad else 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    rest = list(args.rest)
+    if args.what == "compute":
+        return _codegen(["bench", "compute", *rest])
+    if args.what == "bus":
+        from runtime.bench_bus import main as bench_bus
+
+        return bench_bus(rest)
+    raise DwdError(f"dwd bench: unknown benchmark '{args.what}'")
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="dwd", description="Detachable Wire Drive control stack: build modules from YAML, "
+                                "load them on the robot, benchmark them.")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    g = sub.add_parser("generate", help="validate morphologies/*.yaml and build generated/")
+    g.add_argument("files", nargs="*", help="YAML files (default: morphologies/*.yaml)")
+    g.add_argument("--out", default=str(GENERATED), help="output folder (default: generated)")
+    g.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    g.set_defaults(func=cmd_generate)
+    c = sub.add_parser("check", help="validate module descriptions without generating")
+    c.add_argument("files", nargs="*", help="YAML files (default: morphologies/*.yaml)")
+    c.set_defaults(func=cmd_check)
+    m = sub.add_parser("modules", help="list generated modules and whether they load")
+    m.add_argument("--out", default=str(GENERATED), help="generated folder (default: generated)")
+    m.set_defaults(func=cmd_modules)
+    b = sub.add_parser("bench", help="benchmarks: compute (generated step vs CasADi VM), "
+                                     "bus (one CAN tick)")
+    b.add_argument("what", choices=("compute", "bus"))
+    b.add_argument("rest", nargs=argparse.REMAINDER, help="options of that benchmark (--json, …)")
+    b.set_defaults(func=cmd_bench)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except DwdError as exc:
+        print(f"dwd {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"dwd {args.command}: interrupted", file=sys.stderr)
+        return 130

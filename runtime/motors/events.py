@@ -1,0 +1,137 @@
+"""What one driver tick returns: typed per-motor feedback and the events of the tick.
+
+Everything that can go wrong on a running bus (a missing reply, a fault bit, a
+type-21 report, a stranger on the bus, a frame that cannot be decoded, a send
+that failed) is data here, never an exception inside the control loop: the
+caller's state machine decides what a fault means (usually: go FREE).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from runtime.motors.protocol import FaultWord, FeedbackFault, MotorMode
+
+
+@dataclass(frozen=True, slots=True)
+class MotorFeedback:
+    """One motor's state after a tick, in raw motor coordinates (the config's sign is not applied).
+
+    `fresh` is False when this tick's reply did not arrive: the values are then
+    those of the last reply that did (`age_ticks` says how many ticks ago).
+    """
+
+    name: str
+    can_id: int
+    position_rad: float  # multi-turn, continuous through wraps of the ±4π angle
+    angle_rad: float  # as reported, inside ±4π
+    velocity_rad_s: float
+    torque_nm: float
+    temperature_c: float
+    mode: MotorMode
+    faults: FeedbackFault
+    fresh: bool = True
+    age_ticks: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class MissingReply:
+    """No reply from this motor before the tick's deadline."""
+
+    name: str
+    can_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class LateReply:
+    """A reply that arrived after its tick's deadline; dropped, it describes the past."""
+
+    name: str
+    can_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class FaultBits:
+    """The fault bits of a motor's type-2 reply changed (`faults` may be empty: cleared)."""
+
+    name: str
+    can_id: int
+    faults: FeedbackFault
+    previous: FeedbackFault
+
+
+@dataclass(frozen=True, slots=True)
+class ModeChanged:
+    """A motor reports another mode than before, e.g. RESET after its canTimeout fired."""
+
+    name: str
+    can_id: int
+    mode: MotorMode
+    previous: MotorMode
+
+
+@dataclass(frozen=True, slots=True)
+class FaultReport:
+    """A type-21 fault frame from a motor."""
+
+    name: str
+    can_id: int
+    fault_word: FaultWord
+    warning_word: int
+
+
+@dataclass(frozen=True, slots=True)
+class UnknownId:
+    """A well-formed frame for our host from a motor id or of a type we do not expect."""
+
+    arbitration_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class SendFailed:
+    """The bus refused a command frame (e.g. transmit buffer full, cable unplugged)."""
+
+    name: str
+    can_id: int
+    error: str
+
+
+Event = MissingReply | LateReply | FaultBits | ModeChanged | FaultReport | UnknownId | SendFailed
+
+
+@dataclass(frozen=True, slots=True)
+class TickResult:
+    """Feedback in the config's motor order, the tick's events, and frames dropped as malformed."""
+
+    feedback: tuple[MotorFeedback, ...]
+    events: tuple[Event, ...] = ()
+    dropped_frames: int = 0
+
+    @property
+    def all_fresh(self) -> bool:
+        return all(f.fresh for f in self.feedback)
+
+    def positions_rad(self) -> np.ndarray:
+        return np.array([f.position_rad for f in self.feedback])
+
+    def velocities_rad_s(self) -> np.ndarray:
+        return np.array([f.velocity_rad_s for f in self.feedback])
+
+    def torques_nm(self) -> np.ndarray:
+        return np.array([f.torque_nm for f in self.feedback])
+
+
+@dataclass(slots=True)
+class DriverStats:
+    """Counters over the driver's life, for logs and the operator console."""
+
+    ticks: int = 0
+    missing_replies: int = 0
+    late_replies: int = 0
+    dropped_frames: int = 0
+    unknown_frames: int = 0
+    fault_reports: int = 0
+    send_failures: int = 0
+    by_motor_missing: dict[int, int] = field(default_factory=dict)
