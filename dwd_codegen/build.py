@@ -122,6 +122,7 @@ def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
     tmp.unlink()
     source.write_text(text)
     library = folder / f"lib{spec.name}-{digest}.so"
+    # MuJoCo fragment for the simulator is written here (dwd_codegen/mjcf.py)
     manifest.update(library=library.name, c_source=source.name,
                     functions={f.name(): _signature(f) for f in functions},
                     params=module_params(spec, model))

@@ -80,6 +80,7 @@ class Joint:
     offset: float
     spring: Spring | None
     damping: float
+    coupling: str  # rigid (a linkage or gear ties it to its master) | assumed (estimation only)
 
 
 @dataclass(frozen=True)
@@ -320,7 +321,8 @@ def _default_inertia(mass: float) -> tuple[float, float, float]:
 
 
 def _joint(r: Reader, default_name: str) -> Joint:
-    r.mapping({"name", "ratio", "offset", "spring", "damping"}, {"master", "type", "axis"})
+    r.mapping({"name", "ratio", "offset", "spring", "damping", "coupling"},
+              {"master", "type", "axis"})
     jtype = r.get("type").string(("revolute", "prismatic"))
     axis = r.get("axis").vector(3)
     norm = math.sqrt(sum(a * a for a in axis))
@@ -341,7 +343,9 @@ def _joint(r: Reader, default_name: str) -> Joint:
         ratio=r.get("ratio").number() if r.has("ratio") else 1.0,
         offset=r.get("offset").number() if r.has("offset") else 0.0,
         spring=spring,
-        damping=r.get("damping").number(minimum=0.0) if r.has("damping") else 0.0)
+        damping=r.get("damping").number(minimum=0.0) if r.has("damping") else 0.0,
+        coupling=r.get("coupling").string(("rigid", "assumed")) if r.has("coupling")
+        else "assumed")
 
 
 def _point(r: Reader) -> Point:

@@ -21,7 +21,8 @@ links:
     parent: base
     pos: [0.045, 0, -0.05]
     joints:
-      - {master: close, type: prismatic, axis: [-1, 0, 0], damping: 2.0}
+      - {master: close, type: prismatic, axis: [-1, 0, 0], damping: 2.0,
+         coupling: rigid}          # a rack and pinion ties the jaws together
     mass: {kg: 0.05, com: [0, 0, -0.02], inertia: [2.0e-5, 2.0e-5, 1.0e-5]}
 wires:
   - name: w_close
