@@ -126,7 +126,7 @@ def _check_module(spec: ModuleSpec, top: Reader) -> None:
         _limits(top.get("tension_limit_n"), spec.tension_min_n, spec.tension_max_n,
                 "tension limits")
     for i, (m, q0) in enumerate(zip(spec.masters, spec.calibration.q0, strict=False)):
-        if not m.lo <= q0 <= m.hi:
+        if m.lo < m.hi and not m.lo <= q0 <= m.hi:  # an inverted range is reported already
             top.get("calibration").get("q0").get(m.name).fail(
                 f"calibration pose {q0} is outside the range [{m.lo}, {m.hi}] of master {i}")
 

@@ -195,13 +195,17 @@ def load(path: str | Path) -> Spec:
         spec = _module(top, kind, sha)
     else:
         raise SpecError(top.problems)
-    if top.problems:
-        raise SpecError(top.problems)
+    typed = list(top.problems)
     from dwd_codegen.checks import check_spec  # cross-key checks, same problem list
 
     check_spec(spec, top)
     if top.problems:
-        raise SpecError(top.problems)
+        # a key already reported as malformed is not reported again by a cross-key check
+        bad = [p.path for p in typed]
+        cross = [p for p in top.problems[len(typed):]
+                 if not any(p.path == b or p.path.startswith(b + ".") or
+                            p.path.startswith(b + "[") for b in bad)]
+        raise SpecError(typed + cross)
     return spec
 
 
