@@ -1,4 +1,4 @@
-"""What one driver tick returns: typed per-motor feedback and the events of the tick.
+"""What one driver tick takes and returns: commands, typed feedback and the tick's events.
 
 Everything that can go wrong on a running bus (a missing reply, a fault bit, a
 type-21 report, a stranger on the bus, a frame that cannot be decoded, a send
@@ -9,10 +9,53 @@ caller's state machine decides what a fault means (usually: go FREE).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 
 from runtime.motors.protocol import FaultWord, FeedbackFault, MotorMode
+
+#: Default damping of ATTACH's velocity command: gentle enough to feel for a feature.
+ATTACH_KD_NM_S_RAD = 0.2
+
+
+class DriveMode(StrEnum):
+    """The states of the paper's state machine, as far as the motor command differs."""
+
+    FREE = "FREE"
+    ATTACH = "ATTACH"
+    CALIBRATE = "CALIBRATE"
+    CONTROL = "CONTROL"
+
+
+@dataclass(frozen=True, slots=True)
+class MotorCommand:
+    """One type-1 command; Kp is always 0 (see the module docstring)."""
+
+    torque_nm: float = 0.0
+    velocity_rad_s: float = 0.0
+    kd_nm_s_rad: float = 0.0
+
+    @classmethod
+    def for_mode(
+        cls,
+        mode: DriveMode,
+        *,
+        torque_nm: float = 0.0,
+        velocity_rad_s: float = 0.0,
+        kd_nm_s_rad: float = ATTACH_KD_NM_S_RAD,
+    ) -> MotorCommand:
+        """The command a state sends: only the fields that state uses are kept."""
+        if mode is DriveMode.FREE:
+            return FREE
+        if mode is DriveMode.ATTACH:
+            if not kd_nm_s_rad > 0.0:
+                raise ValueError(f"ATTACH needs Kd > 0, got {kd_nm_s_rad}")
+            return cls(0.0, velocity_rad_s, kd_nm_s_rad)
+        return cls(torque_nm)
+
+
+FREE = MotorCommand()
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,9 +10,9 @@ reused by the simulated firmware without a bus.
 Scaled quantities use the manual's formulas exactly: encode
 `u = int((clamp(x) - min) * 65535 / (max - min))` (truncating, so the
 round-trip error is below one LSB and never positive), decode
-`x = u * (max - min) / 65535 + min`. Out-of-range values are clamped, as the
-motor would saturate them anyway; non-finite values raise ValueError because
-sending them would be a bug upstream.
+`x = u * (max - min) / 65535 + min`. Out-of-range values (±inf included) are
+clamped, as the motor would saturate them anyway; NaN raises ValueError because
+no frame means "not a number" and sending one would hide a bug upstream.
 
 Decoders raise `MalformedFrame` (a ValueError) for a frame that cannot be what
 it claims to be; the driver catches it, drops the frame and counts it.
@@ -125,11 +125,15 @@ def make_id(comm_type: int, area2: int, dest: int) -> int:
 
 
 def float_to_uint(x: float, lo: float, hi: float) -> int:
-    """The manual's encoder: clamp to [lo, hi], then truncate onto 0..65535."""
-    if not math.isfinite(x):
-        raise ValueError(f"cannot encode non-finite value {x!r}")
-    x = lo if x < lo else hi if x > hi else x
-    return min(int((x - lo) * 65535.0 / (hi - lo)), 0xFFFF)
+    """The manual's encoder: clamp to [lo, hi] (±inf saturate), then truncate onto 0..65535."""
+    if x < lo:
+        x = lo
+    elif x > hi:
+        x = hi
+    elif x != x:  # NaN: no meaningful frame exists
+        raise ValueError("cannot encode NaN")
+    u = int((x - lo) * 65535.0 / (hi - lo))
+    return u if u < 0xFFFF else 0xFFFF
 
 
 def uint_to_float(u: int, lo: float, hi: float) -> float:
@@ -428,6 +432,10 @@ def fault_report(motor_id: int, host_id: int, fault_word: int, warning_word: int
     )
 
 
+_MODES = tuple(MotorMode)
+_FAULTS = tuple(FeedbackFault(i) for i in range(64))
+
+
 def decode_feedback(frame: Frame, ranges: ModelRanges) -> Feedback:
     """The type-2 layout (used by types 2 and 24); the hot path of every tick."""
     _check_length(frame)
@@ -444,8 +452,8 @@ def decode_feedback(frame: Frame, ranges: ModelRanges) -> Feedback:
         uint_to_float(v_u, -r.velocity_rad_s, r.velocity_rad_s),
         uint_to_float(t_u, -r.torque_nm, r.torque_nm),
         temp_u / 10.0,
-        MotorMode(mode),
-        FeedbackFault((aid >> 16) & 0x3F),
+        _MODES[mode],
+        _FAULTS[(aid >> 16) & 0x3F],
         (aid >> 24) & 0x1F,
     )
 

@@ -1,0 +1,112 @@
+"""The motor-unit's configuration, read from the `params` of its generated manifest.
+
+The generator validated the YAML already; this checks again at the boundary
+because a manifest can be edited, stale or foreign, and a wrong CAN id or
+torque limit here drives real motors.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from runtime.errors import ConfigError
+from runtime.motors.ranges import CAN_TIMEOUT_TICKS_PER_S, ModelRanges, ranges_for
+
+
+@dataclass(frozen=True, slots=True)
+class MotorConfig:
+    name: str
+    can_id: int
+    sign: int  # +1 or -1: winding direction, applied by the control step, not by the driver
+    model: str
+    ranges: ModelRanges
+
+
+@dataclass(frozen=True, slots=True)
+class MotorUnitConfig:
+    """The motor-unit's part of its generated manifest (`params`)."""
+
+    host_id: int
+    motors: tuple[MotorConfig, ...]
+    can_timeout_ms: int
+    torque_peak_nm: float
+    torque_rated_nm: float
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> MotorUnitConfig:
+        """Read and check the manifest's `params`; keys other than ours are ignored."""
+        host_id = _int(params, "host_id", 0, 0xFD)
+        raw_motors = params.get("motors")
+        if not isinstance(raw_motors, list) or not raw_motors:
+            raise ConfigError("motor_unit params: 'motors' must be a non-empty list")
+        motors = tuple(_motor(m, i) for i, m in enumerate(raw_motors))
+        for key in ("name", "can_id"):
+            values = [getattr(m, key) for m in motors]
+            dupes = sorted({str(v) for v in values if values.count(v) > 1})
+            if dupes:
+                raise ConfigError(f"motor_unit params: duplicate motor {key} {', '.join(dupes)}")
+        if host_id in [m.can_id for m in motors]:
+            raise ConfigError(f"motor_unit params: host_id {host_id} is also a motor's can_id")
+        max_ms = 0xFFFFFFFF * 1000 // CAN_TIMEOUT_TICKS_PER_S
+        can_timeout_ms = _int(params, "can_timeout_ms", 0, max_ms)
+        peak = _float(params, "torque_peak_nm")
+        rated = _float(params, "torque_rated_nm")
+        weakest = min(m.ranges.torque_nm for m in motors)
+        if not 0.0 < rated <= peak <= weakest:
+            raise ConfigError(
+                f"motor_unit params: need 0 < torque_rated_nm ({rated}) <= torque_peak_nm "
+                f"({peak}) <= the models' torque range ({weakest})"
+            )
+        return cls(host_id, motors, can_timeout_ms, peak, rated)
+
+
+def _int(d: Mapping[str, Any], key: str, lo: int, hi: int, where: str = "") -> int:
+    v = d.get(key)
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise ConfigError(f"motor_unit params{where}: {key!r} must be an integer in {lo}..{hi}")
+    return v
+
+
+def _float(d: Mapping[str, Any], key: str) -> float:
+    v = d.get(key)
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ConfigError(f"motor_unit params: {key!r} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _motor(m: Any, i: int) -> MotorConfig:
+    where = f".motors[{i}]"
+    if not isinstance(m, Mapping):
+        raise ConfigError(f"motor_unit params{where}: must be a mapping, got {m!r}")
+    name = m.get("name")
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"motor_unit params{where}: 'name' must be a non-empty string")
+    can_id = _int(m, "can_id", 1, 0x7F, where)
+    sign = m.get("sign")
+    if sign not in (1, -1) or isinstance(sign, bool):
+        raise ConfigError(f"motor_unit params{where}: 'sign' must be 1 or -1, got {sign!r}")
+    model = m.get("model")
+    if not isinstance(model, str):
+        raise ConfigError(f"motor_unit params{where}: 'model' must be a string like 'RS00'")
+    return MotorConfig(name, can_id, int(sign), model, ranges_for(model))
+
+
+def example_params(**overrides: Any) -> dict[str, Any]:
+    """The `params` that morphologies/motor_unit.yaml yields, for tests and the simulator."""
+    params: dict[str, Any] = {
+        "host_id": 0xFD,
+        "motors": [
+            {"name": "m1", "can_id": 1, "sign": 1, "model": "RS00"},
+            {"name": "m2", "can_id": 2, "sign": -1, "model": "RS00"},
+            {"name": "m3", "can_id": 3, "sign": 1, "model": "RS00"},
+            {"name": "m4", "can_id": 4, "sign": -1, "model": "RS00"},
+        ],
+        "can_timeout_ms": 200,
+        "torque_peak_nm": 14.0,
+        "torque_rated_nm": 5.0,
+    }
+    params.update(overrides)
+    return params

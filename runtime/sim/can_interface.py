@@ -1,0 +1,287 @@
+"""The `dwd-sim` python-can interface: a simulated motor-unit on the far end of a bus.
+
+`can.Bus(interface="dwd-sim", channel="motor_unit", clock="lockstep", seed=0,
+tick_s=0.002, motor_ids=(1, 2, 3, 4), host_id=253)` opens a `SimBus`; the
+runtime finds it through the `can.interface` entry point and cannot tell it
+from an adapter. `bus.unit` is the `SimUnit` behind it, for tests and the
+simulator (fault hooks: `bus.unit.motors[can_id].faults`).
+
+Clocks:
+- "lockstep": simulated time moves only with the traffic. Each request is
+  answered at once; the plant advances by `tick_s` as soon as every enabled
+  motor (every motor, if none is enabled) has had a type-1 command since the
+  last advance, so one driver tick is one simulated tick. A frame delayed
+  (`reply_delay_s`) is delivered once simulated time has reached it. Nothing
+  can arrive while the caller waits, so `recv` never blocks. The same seed
+  gives the same frames, bit for bit.
+- "realtime": a thread advances the plant every `tick_s` of wall-clock time;
+  replies leave after their delay in wall-clock time and `recv` blocks as on
+  hardware.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import can
+import numpy as np
+
+from runtime.motors import protocol as p
+from runtime.sim.firmware import Outgoing, SimMotor
+from runtime.sim.plant import MotorPlant, PlantFactory
+from runtime.sim.simple_load import SimpleLoadParams
+
+log = logging.getLogger(__name__)
+
+CLOCKS = ("lockstep", "realtime")
+_PLANTS: dict[str, PlantFactory] = {}
+
+
+def register_plant(channel: str, factory: PlantFactory | None) -> None:
+    """Make every SimBus opened on `channel` drive the plant `factory` builds (None: forget it).
+
+    This is how the simulator plugs its MuJoCo plant in behind `open_bus("sim")`
+    without the runtime importing the simulator; `SimBus(plant_factory=...)`
+    overrides it for one bus.
+    """
+    if factory is None:
+        _PLANTS.pop(channel, None)
+    else:
+        _PLANTS[channel] = factory
+
+
+class SimUnit:
+    """The simulated motor-unit: one `SimMotor` per CAN id, one plant, one simulated clock.
+
+    Thread-safe: every entry point takes `lock`. Frames the motors send go to
+    `emit(delay_s, frame)`, which the bus (or the threaded server) schedules.
+    """
+
+    def __init__(
+        self,
+        motor_ids: Iterable[int] = (1, 2, 3, 4),
+        *,
+        host_id: int = 0xFD,
+        model: str = "RS00",
+        seed: int = 0,
+        tick_s: float = 0.002,
+        plant_factory: PlantFactory | None = None,
+        lockstep: bool = True,
+        velocity_noise_rad_s: float = 0.002,
+        emit: Callable[[float, p.Frame], None] | None = None,
+    ) -> None:
+        self.motor_ids = tuple(int(i) for i in motor_ids)
+        if not self.motor_ids or len(set(self.motor_ids)) != len(self.motor_ids):
+            raise ValueError(f"motor_ids must be distinct CAN ids, got {self.motor_ids}")
+        if not tick_s > 0.0:
+            raise ValueError(f"tick_s must be positive, got {tick_s}")
+        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2)]
+        motor_seeds = np.random.SeedSequence(int(streams[0].integers(2**32)))
+        self.motors: dict[int, SimMotor] = {
+            cid: SimMotor(
+                cid,
+                np.random.default_rng(s),
+                host_id=host_id,
+                model=model,
+                velocity_noise_rad_s=velocity_noise_rad_s,
+            )
+            for cid, s in zip(self.motor_ids, motor_seeds.spawn(len(self.motor_ids)), strict=True)
+        }
+        factory = plant_factory or SimpleLoadParams().factory()
+        self.plant: MotorPlant = factory(self.motor_ids, streams[1])
+        self.tick_s = tick_s
+        self.lockstep = lockstep
+        self.time_s = 0.0
+        self.ticks = 0
+        self.lock = threading.RLock()
+        self._emit = emit or (lambda delay_s, frame: None)
+        self._ordered = tuple(self.motors[c] for c in self.motor_ids)
+        self._observe()
+
+    def receive(self, frame: p.Frame) -> None:
+        """A frame arrives from the host; frames for other ids go unanswered."""
+        with self.lock:
+            motor = self.motors.get(frame.arbitration_id & 0xFF)
+            if motor is None:
+                return
+            self._send(motor.handle(frame, self.time_s))
+            if (
+                self.lockstep
+                and frame.comm_type == p.CommType.OPERATION_CONTROL
+                and self._batch_complete()
+            ):
+                self._advance(self.tick_s)
+
+    def _batch_complete(self) -> bool:
+        """Every enabled motor (every motor, if none is enabled) was commanded since the advance."""
+        any_enabled = False
+        for m in self._ordered:
+            if m.mode is p.MotorMode.RUN:
+                if not m.commanded:
+                    return False
+                any_enabled = True
+        return any_enabled or all(m.commanded for m in self._ordered)
+
+    def advance(self, dt_s: float) -> None:
+        """Let `dt_s` of simulated time pass (the real-time clock calls this every tick)."""
+        with self.lock:
+            self._advance(dt_s)
+
+    def run_for(self, duration_s: float) -> None:
+        """Let time pass in whole ticks with no commands, e.g. to let canTimeout fire."""
+        for _ in range(max(1, round(duration_s / self.tick_s))):
+            self.advance(self.tick_s)
+
+    def _advance(self, dt_s: float) -> None:
+        torques = np.array([m.output_torque_nm() for m in self._ordered])
+        self.plant.apply_torques(torques)
+        self.plant.advance(dt_s)
+        self.time_s += dt_s
+        self.ticks += 1
+        self._observe()
+        for m in self._ordered:
+            m.commanded = False
+            self._send(m.step(dt_s, self.time_s))
+
+    def _observe(self) -> None:
+        angles, velocities = self.plant.motor_state()
+        for m, a, v in zip(self._ordered, angles.tolist(), velocities.tolist(), strict=True):
+            m.observe(a, v)
+
+    def _send(self, out: list[Outgoing]) -> None:
+        for delay_s, frame in out:
+            self._emit(delay_s, frame)
+
+
+class SimBus(can.BusABC):
+    """python-can bus whose far end is a `SimUnit` (see the module docstring for the clocks)."""
+
+    def __init__(
+        self,
+        channel: str = "motor_unit",
+        can_filters: can.typechecking.CanFilters | None = None,
+        *,
+        clock: str = "lockstep",
+        seed: int = 0,
+        tick_s: float = 0.002,
+        motor_ids: Iterable[int] = (1, 2, 3, 4),
+        host_id: int = 0xFD,
+        model: str = "RS00",
+        plant_factory: PlantFactory | None = None,
+        velocity_noise_rad_s: float = 0.002,
+        receive_own_messages: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        if clock not in CLOCKS:
+            raise ValueError(f"dwd-sim clock must be one of {CLOCKS}, got {clock!r}")
+        self.channel_name = str(channel)
+        self.clock = clock
+        self.receive_own_messages = receive_own_messages
+        self._lockstep = clock == "lockstep"
+        self._queue: list[tuple[float, int, p.Frame]] = []
+        self._seq = itertools.count()
+        self._cond = threading.Condition()
+        self.unit = SimUnit(
+            motor_ids,
+            host_id=host_id,
+            model=model,
+            seed=seed,
+            tick_s=tick_s,
+            plant_factory=plant_factory or _PLANTS.get(self.channel_name),
+            lockstep=self._lockstep,
+            velocity_noise_rad_s=velocity_noise_rad_s,
+            emit=self._schedule,
+        )
+        self.channel_info = f"dwd-sim {self.channel_name} ({clock}, seed {seed})"
+        super().__init__(channel, can_filters=can_filters, **kwargs)
+        self._stop = threading.Event()
+        self._pacer: threading.Thread | None = None
+        if not self._lockstep:
+            self._pacer = threading.Thread(target=self._pace, name="dwd-sim-clock", daemon=True)
+            self._pacer.start()
+
+    def _now(self) -> float:
+        return self.unit.time_s if self._lockstep else time.monotonic()
+
+    def _schedule(self, delay_s: float, frame: p.Frame) -> None:
+        with self._cond:
+            heapq.heappush(self._queue, (self._now() + delay_s, next(self._seq), frame))
+            if not self._lockstep:  # in lock-step nobody waits
+                self._cond.notify_all()
+
+    def _message(self, frame: p.Frame) -> can.Message:
+        return can.Message(
+            timestamp=time.time(),
+            arbitration_id=frame.arbitration_id,
+            data=frame.data,
+            is_extended_id=True,
+            is_rx=True,
+            channel=self.channel_name,
+            check=False,
+        )
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self._is_shutdown:
+            raise can.CanOperationError("dwd-sim bus is shut down")
+        if self.receive_own_messages:
+            self._schedule(0.0, p.Frame(msg.arbitration_id, bytes(msg.data)))
+        if msg.is_extended_id and not msg.is_remote_frame and not msg.is_error_frame:
+            self.unit.receive(p.Frame(msg.arbitration_id, bytes(msg.data)))
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """In lock-step, return a frame that is due or None at once; else wait as usual."""
+        if not self._lockstep:
+            return super().recv(timeout)
+        now = self.unit.time_s
+        with self._cond:
+            while self._queue and self._queue[0][0] <= now:
+                msg = self._message(heapq.heappop(self._queue)[2])
+                if self._matches_filters(msg):
+                    return msg
+        return None
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._cond:
+            while not self._is_shutdown:
+                now = time.monotonic()
+                if self._queue and self._queue[0][0] <= now:
+                    return self._message(heapq.heappop(self._queue)[2]), False
+                wait = self._queue[0][0] - now if self._queue else None
+                if deadline is not None:
+                    left = deadline - now
+                    if left <= 0.0:
+                        break
+                    wait = left if wait is None else min(wait, left)
+                self._cond.wait(wait)
+        return None, False
+
+    def _pace(self) -> None:
+        """The real-time clock: one `tick_s` advance per `tick_s` of wall-clock time."""
+        tick_s = self.unit.tick_s
+        next_s = time.monotonic() + tick_s
+        while not self._stop.is_set():
+            delay = next_s - time.monotonic()
+            if delay > 0.0 and self._stop.wait(delay):
+                break
+            self.unit.advance(tick_s)
+            next_s += tick_s
+            if time.monotonic() - next_s > 0.1:
+                log.warning("dwd-sim real-time clock fell behind; simulated time now lags")
+                next_s = time.monotonic() + tick_s
+
+    def shutdown(self) -> None:
+        if self._is_shutdown:
+            return
+        super().shutdown()
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        if self._pacer is not None and self._pacer is not threading.current_thread():
+            self._pacer.join(timeout=1.0)

@@ -1,0 +1,341 @@
+"""One simulated RS00: the motor's side of the private protocol, as the manual describes it.
+
+`SimMotor.handle(frame, now_s)` answers one request and returns the frames the
+motor sends back, each with the delay after which it leaves the motor. The
+plant is not in here: the unit feeds the shaft state in (`observe`), asks for
+the torque the motor applies (`output_torque_nm`) and lets time pass (`step`:
+temperature, canTimeout, active reports, faults). That keeps this object
+deterministic and testable without a bus or a clock.
+
+What is modelled: the MIT law `t = Kd (v_set - v) + Kp (p_set - p) + t_ff`
+(p the multi-turn mechanical position) clamped to the model's torque and
+`limit_torque` and to a linear torque-speed line through the no-load speed;
+only run_mode 0 (operation control) moves the shaft, other run modes are
+stored but apply no torque. Type-2 replies carry mode, latched fault bits,
+temperature and uint16 quantisation; parameter reads and writes; canTimeout
+(20000 = 1 s) dropping the motor to reset mode; set zero; enable and stop
+(with clear-fault); active reporting every 10 ms as type 24.
+
+Assumed where the manual gives no number: the over-temperature threshold
+(`OVERTEMPERATURE_C`) and the thermal time constant.
+
+Fault hooks for tests live in `SimMotor.faults` (`FaultHooks`).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from runtime.motors import protocol as p
+from runtime.motors.ranges import (
+    CAN_TIMEOUT_TICKS_PER_S,
+    PARAMS_BY_INDEX,
+    PARAMS_BY_NAME,
+    ParamValueType,
+    ranges_for,
+)
+from runtime.motors.turns import wrap_angle
+
+log = logging.getLogger(__name__)
+
+_RUN_MODE = PARAMS_BY_NAME["run_mode"].index
+_LIMIT_TORQUE = PARAMS_BY_NAME["limit_torque"].index
+_CAN_TIMEOUT = PARAMS_BY_NAME["canTimeout"].index
+
+AMBIENT_C = 25.0
+OVERTEMPERATURE_C = 145.0
+THERMAL_TAU_S = 120.0
+THERMAL_RISE_AT_RATED_C = 45.0  # steady-state winding rise at rated torque
+RATED_TORQUE_NM = 5.0
+NO_LOAD_SPEED_RAD_S = 33.0  # 315 rpm
+VBUS_V = 48.0
+ACTIVE_REPORT_PERIOD_S = 0.010
+
+#: Which type-21 fault-word bits accompany a type-2 fault bit.
+_WORD_FOR_BIT = {
+    p.FeedbackFault.UNDERVOLTAGE: p.FaultWord.UNDERVOLTAGE,
+    p.FeedbackFault.PHASE_OVERCURRENT: p.FaultWord.PHASE_A_OVERCURRENT,
+    p.FeedbackFault.OVERTEMPERATURE: p.FaultWord.OVERTEMPERATURE,
+    p.FeedbackFault.STALL_OVERLOAD: p.FaultWord.STALL_OVERLOAD,
+    p.FeedbackFault.UNCALIBRATED: p.FaultWord.ENCODER_UNCALIBRATED,
+}
+
+#: (delay in seconds after which the frame leaves the motor, frame)
+Outgoing = tuple[float, p.Frame]
+
+
+class Corruption(StrEnum):
+    """Ways `FaultHooks.corrupt_next` mangles the motor's next frame."""
+
+    SHORT = "short"  # one data byte missing
+    WRONG_HOST = "wrong_host"  # destination byte is not the host
+    UNKNOWN_MOTOR = "unknown_motor"  # claims to come from CAN id 0x7E
+
+
+@dataclass(slots=True)
+class FaultHooks:
+    """Faults a test switches on: `bus.unit.motors[can_id].faults.stop_replying = True`.
+
+    stop_replying: the motor still obeys but sends nothing (a dead transmitter).
+    reply_delay_s: every frame leaves this much later (late replies).
+    corrupt_next: the next frame is corrupted once, then this resets to None.
+    overheat: the reported temperature is pinned above OVERTEMPERATURE_C, which
+        latches the over-temperature fault (and a type-21 report) on the next step.
+    set_fault_bit(bit): latch a type-2 fault bit on the next request or step.
+    """
+
+    stop_replying: bool = False
+    reply_delay_s: float = 0.0
+    corrupt_next: Corruption | None = None
+    overheat: bool = False
+    injected: p.FeedbackFault = p.NO_FAULTS
+
+    def set_fault_bit(self, fault: p.FeedbackFault) -> None:
+        self.injected |= fault
+
+
+class SimMotor:
+    """The firmware of one RS00 on the bus."""
+
+    def __init__(
+        self,
+        can_id: int,
+        rng: np.random.Generator,
+        *,
+        host_id: int = 0xFD,
+        model: str = "RS00",
+        velocity_noise_rad_s: float = 0.0,
+    ) -> None:
+        self.can_id = can_id
+        self.host_id = host_id  # learnt from every request that carries it
+        self.ranges = ranges_for(model)
+        self.rng = rng
+        self.velocity_noise_rad_s = velocity_noise_rad_s
+        self.faults = FaultHooks()
+        self.uid = int(rng.integers(0, 2**63))
+        self.mode = p.MotorMode.RESET
+        self.latched = p.NO_FAULTS
+        self.fault_word = p.FaultWord(0)
+        self.params: dict[int, ParamValueType] = {
+            q.index: q.clamp(v)
+            for q, v in (
+                (PARAMS_BY_NAME["run_mode"], 0),
+                (PARAMS_BY_NAME["iq_ref"], 0.0),
+                (PARAMS_BY_NAME["spd_ref"], 0.0),
+                (PARAMS_BY_NAME["limit_torque"], self.ranges.torque_nm),
+                (PARAMS_BY_NAME["loc_ref"], 0.0),
+                (PARAMS_BY_NAME["limit_spd"], 2.0),
+                (PARAMS_BY_NAME["limit_cur"], 16.0),
+                (PARAMS_BY_NAME["loc_kp"], 30.0),
+                (PARAMS_BY_NAME["canTimeout"], 0),
+            )
+        }
+        self.saved_params = dict(self.params)
+        self.zero_offset_rad = 0.0
+        self.shaft_rad = 0.0
+        self.velocity_rad_s = 0.0
+        self.command = _ZERO_COMMAND
+        self.commanded = False  # a type-1 arrived since the unit last advanced
+        self.torque_nm = 0.0
+        self.thermal_c = AMBIENT_C + float(rng.normal(0.0, 0.3))
+        self.last_rx_s = 0.0
+        self.active_report = False
+        self._next_report_s = 0.0
+        self._noise_block: list[float] = []
+
+    # ------------------------------------------------------------------ state seen from outside
+
+    @property
+    def mech_pos_rad(self) -> float:
+        """Multi-turn position relative to the mechanical zero (parameter mechPos)."""
+        return self.shaft_rad - self.zero_offset_rad
+
+    @property
+    def temperature_c(self) -> float:
+        """Reported temperature: the thermal model's, unless the overheat hook pins it."""
+        if self.faults.overheat:
+            return max(self.thermal_c, OVERTEMPERATURE_C + 5.0)
+        return self.thermal_c
+
+    @property
+    def can_timeout_s(self) -> float:
+        return int(self.params[_CAN_TIMEOUT]) / CAN_TIMEOUT_TICKS_PER_S
+
+    def observe(self, shaft_rad: float, velocity_rad_s: float) -> None:
+        """The plant's shaft state (multi-turn angle, velocity) after it moved."""
+        self.shaft_rad = shaft_rad
+        self.velocity_rad_s = velocity_rad_s
+
+    def output_torque_nm(self) -> float:
+        """The torque the motor applies now, from its last command and the observed state."""
+        if self.mode is not p.MotorMode.RUN or self.params[_RUN_MODE] != 0:
+            self.torque_nm = 0.0
+            return 0.0
+        c, v = self.command, self.velocity_rad_s
+        t = (
+            c.kd * (c.velocity_rad_s - v)
+            + c.kp * (c.position_rad - self.mech_pos_rad)
+            + c.torque_nm
+        )
+        limit = min(self.ranges.torque_nm, float(self.params[_LIMIT_TORQUE]))
+        t = -limit if t < -limit else limit if t > limit else t
+        if t * v > 0.0:  # driving along the motion: the torque-speed line caps it
+            cap = self.ranges.torque_nm * max(0.0, 1.0 - abs(v) / NO_LOAD_SPEED_RAD_S)
+            t = min(t, cap) if t > 0.0 else max(t, -cap)
+        self.torque_nm = t
+        return t
+
+    # ------------------------------------------------------------------ the bus side
+
+    def handle(self, frame: p.Frame, now_s: float) -> list[Outgoing]:
+        """Answer one frame addressed to this motor; malformed ones are ignored, as on hardware."""
+        try:
+            req = p.decode_request(frame, self.ranges)
+        except p.MalformedFrame:
+            log.debug("motor %d ignores malformed frame 0x%08X", self.can_id, frame.arbitration_id)
+            return []
+        self.last_rx_s = now_s
+        out = self._absorb_injected()
+        if isinstance(req, p.OperationControl):
+            self.command = req
+            self.commanded = True
+            self.output_torque_nm()  # the reply reports the torque of the new command
+            out.append(self.status())
+            return self._send(out)
+        self.host_id = req.host_id
+        if isinstance(req, p.GetDeviceId):
+            out.append(p.device_id_reply(self.can_id, self.uid))
+        elif isinstance(req, p.ReadParam):
+            out.append(self._read(req.index))
+        else:
+            self._apply(req, now_s)
+            out.append(self.status())
+        return self._send(out)
+
+    def _apply(self, req: p.Request, now_s: float) -> None:
+        if isinstance(req, p.Enable):
+            if not self.latched:
+                self.mode = p.MotorMode.RUN
+            self.command = _ZERO_COMMAND
+        elif isinstance(req, p.Stop):
+            self.mode = p.MotorMode.RESET
+            self.command = _ZERO_COMMAND
+            if req.clear_fault:
+                self.latched, self.fault_word = p.NO_FAULTS, p.FaultWord(0)
+        elif isinstance(req, p.SetZero):
+            self.zero_offset_rad = self.shaft_rad
+        elif isinstance(req, p.WriteParam):
+            param = PARAMS_BY_INDEX.get(req.index)
+            if param is not None and not param.read_only:
+                value = req.value
+                assert value is not None
+                self.params[req.index] = param.clamp(value)
+        elif isinstance(req, p.SaveParams):
+            self.saved_params = dict(self.params)
+        elif isinstance(req, p.ActiveReport):
+            self.active_report = req.enabled
+            self._next_report_s = now_s + ACTIVE_REPORT_PERIOD_S
+
+    def _read(self, index: int) -> p.Frame:
+        param = PARAMS_BY_INDEX.get(index)
+        if param is None:
+            return p.read_param_reply(self.can_id, self.host_id, index, bytes(4), ok=False)
+        if param.name == "mechPos":
+            value: ParamValueType = self.mech_pos_rad
+        elif param.name == "mechVel":
+            value = self.velocity_rad_s
+        elif param.name == "VBUS":
+            value = VBUS_V + float(self.rng.normal(0.0, 0.05))
+        else:
+            value = self.params[index]
+        return p.read_param_reply(self.can_id, self.host_id, index, param.encode(value))
+
+    def status(self, comm_type: int = p.CommType.FEEDBACK) -> p.Frame:
+        """The type-2 layout: wrapped angle, velocity, torque, temperature, mode, faults."""
+        v = self.velocity_rad_s
+        if self.velocity_noise_rad_s:
+            v += self._noise()
+        return p.feedback(
+            self.can_id,
+            self.host_id,
+            self.ranges,
+            angle_rad=wrap_angle(self.mech_pos_rad),
+            velocity_rad_s=v,
+            torque_nm=self.torque_nm,
+            temperature_c=self.temperature_c,
+            mode=self.mode,
+            faults=self.latched,
+            comm_type=comm_type,
+        )
+
+    def _noise(self) -> float:
+        """Velocity noise drawn in blocks: a numpy call per frame costs more than the frame."""
+        if not self._noise_block:
+            block = self.rng.normal(0.0, self.velocity_noise_rad_s, 256)
+            self._noise_block = block.tolist()[::-1]
+        return self._noise_block.pop()
+
+    # ------------------------------------------------------------------ time passing
+
+    def step(self, dt_s: float, now_s: float) -> list[Outgoing]:
+        """Let `dt_s` pass (the unit calls this after the plant moved): heat, watchdog, reports."""
+        rise = THERMAL_RISE_AT_RATED_C * (self.torque_nm / RATED_TORQUE_NM) ** 2
+        self.thermal_c += (AMBIENT_C + rise - self.thermal_c) * min(1.0, dt_s / THERMAL_TAU_S)
+        out = self._absorb_injected()
+        if self.temperature_c > OVERTEMPERATURE_C:
+            out += self._latch(p.FeedbackFault.OVERTEMPERATURE)
+        timeout_s = self.can_timeout_s
+        if timeout_s and self.mode is p.MotorMode.RUN and now_s - self.last_rx_s > timeout_s:
+            log.info("motor %d: canTimeout (%.3f s) expired, reset mode", self.can_id, timeout_s)
+            self.mode = p.MotorMode.RESET
+            self.command = _ZERO_COMMAND
+        if self.active_report and now_s >= self._next_report_s:
+            self._next_report_s = now_s + ACTIVE_REPORT_PERIOD_S
+            out.append(self.status(p.CommType.ACTIVE_REPORT))
+        return self._send(out) if out else []
+
+    def _absorb_injected(self) -> list[p.Frame]:
+        injected, self.faults.injected = self.faults.injected, p.NO_FAULTS
+        return self._latch(injected) if injected else []
+
+    def _latch(self, bits: p.FeedbackFault) -> list[p.Frame]:
+        """Latch new fault bits: the motor drops to reset and reports them (type 21)."""
+        new = bits & ~self.latched
+        if not new:
+            return []
+        self.latched |= new
+        self.mode = p.MotorMode.RESET
+        self.command = _ZERO_COMMAND
+        self.torque_nm = 0.0
+        word = p.FaultWord(0)
+        for bit, w in _WORD_FOR_BIT.items():
+            if bit in new:
+                word |= w
+        self.fault_word |= word
+        log.info("motor %d: fault %s latched", self.can_id, new)
+        return [p.fault_report(self.can_id, self.host_id, int(self.fault_word))] if word else []
+
+    def _send(self, frames: list[p.Frame]) -> list[Outgoing]:
+        hooks = self.faults
+        if hooks.stop_replying:
+            return []
+        if hooks.corrupt_next is not None and frames:
+            frames[0] = _corrupt(frames[0], hooks.corrupt_next)
+            hooks.corrupt_next = None
+        return [(hooks.reply_delay_s, f) for f in frames]
+
+
+_ZERO_COMMAND = p.OperationControl(0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _corrupt(frame: p.Frame, how: Corruption) -> p.Frame:
+    aid = frame.arbitration_id
+    if how is Corruption.SHORT:
+        return p.Frame(aid, frame.data[:7])
+    if how is Corruption.WRONG_HOST:
+        return p.Frame(aid ^ 0x01, frame.data)
+    return p.Frame((aid & ~0xFF00) | (0x7E << 8), frame.data)
