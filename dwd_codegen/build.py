@@ -123,6 +123,11 @@ def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
     source.write_text(text)
     library = folder / f"lib{spec.name}-{digest}.so"
     # MuJoCo fragment for the simulator is written here (dwd_codegen/mjcf.py)
+    from dwd_codegen.mjcf import write_fragment
+
+    fragment = write_fragment(spec, folder)
+    manifest["mjcf"] = fragment
+    manifest["extra_files"] = [*manifest.get("extra_files", []), fragment]
     manifest.update(library=library.name, c_source=source.name,
                     functions={f.name(): _signature(f) for f in functions},
                     params=module_params(spec, model))
