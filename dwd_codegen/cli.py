@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from dwd_codegen.errors import CodegenError, Problem, SpecError
+from runtime.errors import DwdError
 
 DEFAULT_SOURCES = Path("morphologies")
 DEFAULT_OUT = Path("generated")
@@ -137,6 +138,7 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("files", nargs="*", help="YAML files (default: morphologies/*.yaml)")
     c.set_defaults(func=cmd_check)
     bench = sub.add_parser("bench", help="benchmarks that need CasADi (compute)")
+    bench.add_argument("what", choices=("compute",))
     bench.add_argument("rest", nargs=argparse.REMAINDER)
     bench.set_defaults(func=cmd_bench)
     return ap
@@ -149,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     except CodegenError as exc:
         for line in exc.lines():
             print(line, file=sys.stderr)
+        return 2
+    except DwdError as exc:  # a runtime refusal met while benchmarking generated modules
+        print(f"python -m dwd_codegen {args.command}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

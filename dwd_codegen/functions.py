@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from dwd_codegen.control import control_functions
 from dwd_codegen.model import WireModel
 from dwd_codegen.spec import ModuleSpec
 
@@ -26,4 +27,5 @@ def module_functions(spec: ModuleSpec, model: WireModel) -> list[ca.Function]:
         fn("tau_elastic", {"tau": model.tau_elastic}),
         fn("points", {"p_module": model.points}),
         fn("joints", {"q_joint": model.joint_values}),
+        *control_functions(model, spec.control.est_max_iter),
     ]

@@ -42,7 +42,9 @@ def module_params(spec: ModuleSpec, model: WireModel) -> dict:
         "control": {"kp": list(c.kp), "kd": list(c.kd), "ki": list(c.ki),
                     "i_limit": list(c.i_limit), "lambda": list(c.lam),
                     "estimator_tol": c.est_tol, "estimator_max_iter": c.est_max_iter,
-                    "modes": list(c.modes), "tension_levels_n": list(c.tension_levels_n)},
+                    "modes": list(c.modes), "tension_levels_n": list(c.tension_levels_n),
+                    "width": None if c.width_open_m is None else {
+                        "open_m": c.width_open_m, "per_master": c.width_per_master}},
         "point_names": list(model.point_names),
         "joint_names": list(model.joint_names),
         "links": [{"name": link.name, "parent": link.parent} for link in spec.links],

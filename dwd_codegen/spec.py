@@ -143,6 +143,8 @@ class Control:
     est_max_iter: int
     modes: tuple[str, ...]
     tension_levels_n: tuple[float, ...]
+    width_open_m: float | None    # jaw width at master 0 (width mode)
+    width_per_master: float       # d(width)/d(master 0)
 
 
 @dataclass(frozen=True)
@@ -411,7 +413,7 @@ def _calibration(r: Reader, names: list[str]) -> Calibration:
 
 def _control(r: Reader, names: list[str], kind: str) -> Control:
     allowed = {"ki", "i_limit", "estimator"} | (
-        {"modes", "tension_levels_n"} if kind == "end_effector" else set())
+        {"modes", "tension_levels_n", "width"} if kind == "end_effector" else set())
     r.mapping(allowed, {"kp", "kd", "lambda"})
     tol, max_iter = 1e-12, 30
     if r.has("estimator"):
@@ -427,9 +429,20 @@ def _control(r: Reader, names: list[str], kind: str) -> Control:
                       ) if r.has("modes") else ("tension",)
         levels = tuple(v.number(minimum=0.0, unit="N") for v in r.get("tension_levels_n").items()
                        ) if r.has("tension_levels_n") else ()
+    width_open, width_slope = None, 0.0
+    if r.has("width"):
+        w = r.get("width")
+        w.mapping(set(), {"open_m", "per_master"})
+        width_open = w.get("open_m").number(positive=True, unit="m")
+        width_slope = w.get("per_master").number()
+        if width_slope == 0:
+            w.get("per_master").fail("must be non-zero: the width has to change with the master")
+    if "width" in modes and width_open is None:
+        r.get("modes").fail("width mode needs control.width: {open_m, per_master}")
     return Control(
         kp=_per_master(r.get("kp"), names), kd=_per_master(r.get("kd"), names),
         ki=_per_master(r.get("ki"), names) if r.has("ki") else zero,
         i_limit=_per_master(r.get("i_limit"), names) if r.has("i_limit") else zero,
         lam=_per_master(r.get("lambda"), names), est_tol=tol, est_max_iter=max_iter,
-        modes=modes, tension_levels_n=levels)
+        modes=modes, tension_levels_n=levels, width_open_m=width_open,
+        width_per_master=width_slope)

@@ -100,4 +100,4 @@ control:
   ki: {pitch: 4.0, yaw: 4.0, extension: 0.0}
   i_limit: {pitch: 1.0, yaw: 1.0, extension: 0.0}
   lambda: {pitch: 1.0e5, yaw: 1.0e5, extension: 1.0e3}
-  estimator: {tol: 1.0e-14, max_iter: 30}
+  estimator: {tol: 1.0e-11, max_iter: 30}

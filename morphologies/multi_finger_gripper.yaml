@@ -115,4 +115,4 @@ control:
   lambda: 1.0e4
   modes: [tension]
   tension_levels_n: [10, 25, 50]
-  estimator: {tol: 1.0e-14, max_iter: 30}
+  estimator: {tol: 1.0e-11, max_iter: 30}

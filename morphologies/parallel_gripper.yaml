@@ -41,5 +41,6 @@ control:
   kd: 20.0          # N s/m
   lambda: 1.0e3
   modes: [tension, width]
+  width: {open_m: 0.07, per_master: -2.0}   # 70 mm between the jaw pads when open
   tension_levels_n: [10, 30, 60]   # the paper grasps by discrete tension levels
-  estimator: {tol: 1.0e-14, max_iter: 30}
+  estimator: {tol: 1.0e-11, max_iter: 30}

@@ -59,4 +59,4 @@ control:
   ki: {shoulder: 5.0, elbow: 5.0}        # N m/(rad s)
   i_limit: {shoulder: 2.0, elbow: 2.0}   # N m: anti-windup bound of Ki∫e
   lambda: 1.0e5                          # weight of unmet torque against ‖f‖² in the QP
-  estimator: {tol: 1.0e-14, max_iter: 30}
+  estimator: {tol: 1.0e-11, max_iter: 30}

@@ -45,8 +45,11 @@ def cmd_modules(args: argparse.Namespace) -> int:
     for folder in folders:
         try:
             with CompiledModule.load(folder) as m:
-                dims = (f"{m.n_masters} masters, {m.n_wires} wires, "
-                        f"{len(m.functions)} functions" if m.functions else "parameters only")
+                dims = (
+                    f"{m.n_masters} masters, {m.n_wires} wires, {len(m.functions)} functions"
+                    if m.functions
+                    else "parameters only"
+                )
                 print(f"{m.name:22s} {m.kind:13s} ok     {dims}")
         except DwdError as exc:
             bad += 1
@@ -67,8 +70,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
-        prog="dwd", description="Detachable Wire Drive control stack: build modules from YAML, "
-                                "load them on the robot, benchmark them.")
+        prog="dwd",
+        description="Detachable Wire Drive control stack: build modules from YAML, "
+        "load them on the robot, benchmark them.",
+    )
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     g = sub.add_parser("generate", help="validate morphologies/*.yaml and build generated/")
     g.add_argument("files", nargs="*", help="YAML files (default: morphologies/*.yaml)")
@@ -81,8 +86,9 @@ def parser() -> argparse.ArgumentParser:
     m = sub.add_parser("modules", help="list generated modules and whether they load")
     m.add_argument("--out", default=str(GENERATED), help="generated folder (default: generated)")
     m.set_defaults(func=cmd_modules)
-    b = sub.add_parser("bench", help="benchmarks: compute (generated step vs CasADi VM), "
-                                     "bus (one CAN tick)")
+    b = sub.add_parser(
+        "bench", help="benchmarks: compute (generated step vs CasADi VM), bus (one CAN tick)"
+    )
     b.add_argument("what", choices=("compute", "bus"))
     b.add_argument("rest", nargs=argparse.REMAINDER, help="options of that benchmark (--json, …)")
     b.set_defaults(func=cmd_bench)

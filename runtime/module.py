@@ -41,8 +41,9 @@ class GeneratedFunction:
             self._fn = getattr(lib, name)
             work = getattr(lib, f"{name}_work")
         except AttributeError:
-            raise StaleModuleError(f"library lacks function '{name}' named in its manifest; "
-                                   f"{_REBUILD}") from None
+            raise StaleModuleError(
+                f"library lacks function '{name}' named in its manifest; {_REBUILD}"
+            ) from None
         sizes = [ctypes.c_longlong() for _ in range(4)]
         work.argtypes = [_int_p] * 4
         work.restype = ctypes.c_int
@@ -50,22 +51,28 @@ class GeneratedFunction:
             raise StaleModuleError(f"{name}_work failed; {_REBUILD}")
         n_arg, n_res, n_iw, n_w = (s.value for s in sizes)
         if n_arg < len(self.inputs) or n_res < len(self.outputs):
-            raise StaleModuleError(f"'{name}' has fewer arguments than its manifest says; "
-                                   f"{_REBUILD}")
+            raise StaleModuleError(
+                f"'{name}' has fewer arguments than its manifest says; {_REBUILD}"
+            )
         self._arg = (_real_p * n_arg)(*[b.ctypes.data_as(_real_p) for b in self.inputs])
         self._res = (_real_p * n_res)(*[b.ctypes.data_as(_real_p) for b in self.outputs])
         self._iw = np.zeros(max(n_iw, 1), dtype=np.int64)
         self._w = np.zeros(max(n_w, 1), dtype=np.float64)
-        self._fn.argtypes = [ctypes.POINTER(_real_p), ctypes.POINTER(_real_p), _int_p, _real_p,
-                             ctypes.c_int]
+        # No argtypes: the arguments are prebuilt ctypes objects, so a call skips
+        # ctypes' per-argument conversion (about 1.5 µs of a 3 µs call).
         self._fn.restype = ctypes.c_int
-        self._call_args = (self._arg, self._res, self._iw.ctypes.data_as(_int_p),
-                           self._w.ctypes.data_as(_real_p))
-        self._mem = 0
+        mem = 0
         checkout = getattr(lib, f"{name}_checkout", None)
         if checkout is not None:
             checkout.restype = ctypes.c_int
-            self._mem = checkout()
+            mem = checkout()
+        self._call_args = (
+            self._arg,
+            self._res,
+            ctypes.c_void_p(self._iw.ctypes.data),
+            ctypes.c_void_p(self._w.ctypes.data),
+            ctypes.c_int(mem),
+        )
         self._incref = getattr(lib, f"{name}_incref", None)
         self._decref = getattr(lib, f"{name}_decref", None)
         if self._incref is not None:
@@ -74,13 +81,27 @@ class GeneratedFunction:
     def __call__(self, *args: Any) -> tuple[np.ndarray, ...]:
         """Copy inputs in, call C, return the output buffers (views: copy to keep them)."""
         if len(args) != len(self.inputs):
-            raise TypeError(f"{self.name} takes {len(self.inputs)} inputs "
-                            f"({', '.join(self.input_names)}), got {len(args)}")
+            raise TypeError(
+                f"{self.name} takes {len(self.inputs)} inputs "
+                f"({', '.join(self.input_names)}), got {len(args)}"
+            )
         for buf, value in zip(self.inputs, args, strict=True):
             buf[...] = value
-        if self._fn(*self._call_args, self._mem) != 0:
+        if self._fn(*self._call_args) != 0:
             raise FloatingPointError(f"generated function {self.name} reported failure")
         return self.outputs
+
+    def input(self, name: str) -> np.ndarray:
+        """The preallocated buffer of one input: write into it, then `call()`."""
+        return self.inputs[self.input_names.index(name)]
+
+    def output(self, name: str) -> np.ndarray:
+        return self.outputs[self.output_names.index(name)]
+
+    def call(self) -> None:
+        """Run on whatever the input buffers hold (the per-tick path: no copies, no checks)."""
+        if self._fn(*self._call_args) != 0:
+            raise FloatingPointError(f"generated function {self.name} reported failure")
 
     def release(self) -> None:
         if self._decref is not None:
@@ -126,8 +147,10 @@ class CompiledModule:
         try:
             return self.functions[name]
         except KeyError:
-            raise KeyError(f"module {self.name} has no generated function '{name}'; it has "
-                           f"{sorted(self.functions)}") from None
+            raise KeyError(
+                f"module {self.name} has no generated function '{name}'; it has "
+                f"{sorted(self.functions)}"
+            ) from None
 
     @classmethod
     def load(cls, folder: str | Path, sources: str | Path | None = None) -> CompiledModule:
@@ -144,10 +167,18 @@ class CompiledModule:
         functions: dict[str, GeneratedFunction] = {}
         if manifest.get("library"):
             lib = _open_library(folder, manifest)
-            functions = {name: GeneratedFunction(lib, name, sig)
-                         for name, sig in manifest["functions"].items()}
-        return cls(manifest["module"], manifest["kind"], folder,
-                   MappingProxyType(manifest), MappingProxyType(functions), lib)
+            functions = {
+                name: GeneratedFunction(lib, name, sig)
+                for name, sig in manifest["functions"].items()
+            }
+        return cls(
+            manifest["module"],
+            manifest["kind"],
+            folder,
+            MappingProxyType(manifest),
+            MappingProxyType(functions),
+            lib,
+        )
 
     def close(self) -> None:
         """Release the generated functions and unload the library (safe twice)."""
@@ -171,29 +202,40 @@ def read_manifest(folder: Path) -> dict:
     try:
         manifest = json.loads(path.read_text())
     except FileNotFoundError:
-        raise StaleModuleError(f"{path}: no manifest; the module was never generated: "
-                               f"{_REBUILD}") from None
+        raise StaleModuleError(
+            f"{path}: no manifest; the module was never generated: {_REBUILD}"
+        ) from None
     except (OSError, ValueError) as exc:
         raise StaleModuleError(f"{path}: unreadable manifest ({exc}); {_REBUILD}") from None
     if manifest.get("schema") != SCHEMA_VERSION:
-        raise StaleModuleError(f"{path}: manifest schema {manifest.get('schema')} but this "
-                               f"runtime reads schema {SCHEMA_VERSION}; {_REBUILD}")
+        raise StaleModuleError(
+            f"{path}: manifest schema {manifest.get('schema')} but this "
+            f"runtime reads schema {SCHEMA_VERSION}; {_REBUILD}"
+        )
     return manifest
 
 
 def check_current(folder: Path, manifest: dict, sources: Path) -> None:
     yaml_info = manifest.get("yaml", {})
     yaml_path = sources / yaml_info.get("file", "")
-    if yaml_info.get("file") and yaml_path.is_file() and (
-            file_sha256(yaml_path) != yaml_info.get("sha256")):
-        raise StaleModuleError(f"{folder}: stale: {yaml_info['file']} changed since this module "
-                               f"was generated; {_REBUILD}")
+    if (
+        yaml_info.get("file")
+        and yaml_path.is_file()
+        and (file_sha256(yaml_path) != yaml_info.get("sha256"))
+    ):
+        raise StaleModuleError(
+            f"{folder}: stale: {yaml_info['file']} changed since this module "
+            f"was generated; {_REBUILD}"
+        )
     abi = manifest.get("abi", {})
     if abi.get("int_bytes") != ctypes.sizeof(ctypes.c_longlong) or abi.get(
-            "real_bytes") != ctypes.sizeof(ctypes.c_double):
-        raise StaleModuleError(f"{folder}: foreign build (int {abi.get('int_bytes')} B, real "
-                               f"{abi.get('real_bytes')} B; this runtime needs 8 B and 8 B); "
-                               f"{_REBUILD}")
+        "real_bytes"
+    ) != ctypes.sizeof(ctypes.c_double):
+        raise StaleModuleError(
+            f"{folder}: foreign build (int {abi.get('int_bytes')} B, real "
+            f"{abi.get('real_bytes')} B; this runtime needs 8 B and 8 B); "
+            f"{_REBUILD}"
+        )
 
 
 def _open_library(folder: Path, manifest: dict) -> ctypes.CDLL:
@@ -212,10 +254,13 @@ def _open_library(folder: Path, manifest: dict) -> ctypes.CDLL:
         raise StaleModuleError(f"{path}: not a dwd module library; {_REBUILD}") from None
     abi = manifest["abi"]
     if (int_bytes, real_bytes) != (abi["int_bytes"], abi["real_bytes"]):
-        raise StaleModuleError(f"{path}: foreign library (int {int_bytes} B, real {real_bytes} B "
-                               f"but the manifest says {abi['int_bytes']} B, "
-                               f"{abi['real_bytes']} B); {_REBUILD}")
+        raise StaleModuleError(
+            f"{path}: foreign library (int {int_bytes} B, real {real_bytes} B "
+            f"but the manifest says {abi['int_bytes']} B, "
+            f"{abi['real_bytes']} B); {_REBUILD}"
+        )
     if module != manifest["module"]:
-        raise StaleModuleError(f"{path}: library of module '{module}', manifest of "
-                               f"'{manifest['module']}'; {_REBUILD}")
+        raise StaleModuleError(
+            f"{path}: library of module '{module}', manifest of '{manifest['module']}'; {_REBUILD}"
+        )
     return lib

@@ -1,0 +1,150 @@
+"""The fused generated `step` against the same tick composed from the symbolic functions."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from tests.conftest import BODY_MODULES
+
+EE_SLOT = 3
+
+
+@pytest.fixture(scope="module")
+def loaded(generated):
+    from runtime.module import CompiledModule
+
+    mu = CompiledModule.load(generated / "motor_unit")
+    mods = {name: CompiledModule.load(generated / name) for name in BODY_MODULES}
+    yield mu, mods
+    for m in [mu, *mods.values()]:
+        m.close()
+
+
+def control_step(loaded, name):
+    from runtime.control_step import ControlStep
+    from runtime.wiring import resolve_wiring
+
+    mu, mods = loaded
+    module = mods[name]
+    ee = EE_SLOT if module.kind == "end_effector" else None
+    return ControlStep(module, resolve_wiring(mu.params, module.params, ee))
+
+
+def composed_tick(sym, x):
+    """The tick written out in Python from the symbolic CasADi functions."""
+    r, sign = x["radius"], x["sign"]
+    l = -r * sign * x["theta"]
+    dl = -r * sign * x["omega"]
+    q_hat, residual, iterations, converged = sym["estimator"](l, x["l0"], x["q_prev"],
+                                                             x["q_lo"], x["q_hi"], x["tol"])
+    G = sym["G"](q_hat)
+    dq_hat = sym["velocity"](q_hat, dl)
+    tau, integ = sym["follower"](q_hat, x["q_ref"], x["dq_ref"], dq_hat, x["integ"], x["kp"],
+                                 x["kd"], x["ki"], x["i_limit"], x["dt"], x["tension_mode"])
+    f_qp, _, ok = sym["tension_qp"](G, tau, x["lam"], x["f_min"], x["f_max"])
+    f_cmd = np.clip(x["f_cmd"], x["f_min"], x["f_max"])
+    f = f_cmd if x["tension_mode"] else np.array(f_qp).ravel()
+    unmet = np.array(tau).ravel() + np.array(G).T @ f
+    return {"T_ref": sign * r * f, "q_hat": q_hat, "dq_hat": dq_hat, "f_ref": f,
+            "tau_ref": tau, "integ_next": integ, "residual": residual, "converged": converged,
+            "iterations": iterations, "tau_unmet": unmet, "qp_ok": 1.0 if x["tension_mode"]
+            else ok}
+
+
+@pytest.mark.parametrize("name", BODY_MODULES)
+def test_step_matches_the_composed_symbolic_tick(name, loaded, specs):
+    from dwd_codegen.functions import module_functions
+    from dwd_codegen.model import build
+
+    sym = {f.name(): f for f in module_functions(specs[name], build(specs[name]))}
+    step = control_step(loaded, name)
+    fn = step.module["step"]
+    rng = np.random.default_rng(4)
+    lo, hi = step.q_lo.copy(), step.q_hi.copy()
+    for k in range(60):
+        q = lo + (hi - lo) * rng.random(len(lo))
+        x = {n: np.array(fn.input(n), copy=True) for n in fn.input_names}
+        x["l0"] = rng.normal(0, 0.05, len(x["l0"]))
+        l = step.module["H"](q)[0] + x["l0"] + rng.normal(0, 1e-4, len(x["l0"]))
+        x["theta"] = -l / (x["radius"] * x["sign"])
+        x["omega"] = rng.normal(0, 3, len(x["omega"]))
+        x["q_prev"] = np.clip(q + rng.normal(0, 0.02, len(q)), lo, hi)
+        x["q_ref"] = lo + (hi - lo) * rng.random(len(lo))
+        x["dq_ref"] = rng.normal(0, 0.3, len(q))
+        x["integ"] = rng.normal(0, 0.5, len(q)) * x["i_limit"]
+        x["dt"] = np.array([0.002])
+        x["tension_mode"] = np.array([float(k % 4 == 3)])
+        x["f_cmd"] = rng.uniform(0, 500, len(x["f_cmd"]))
+        got = dict(zip(fn.output_names, (np.array(o, copy=True) for o in fn(*x.values())),
+                       strict=True))
+        want = composed_tick(sym, x)
+        for key, value in want.items():
+            value = np.array(ca.DM(value)).ravel() if not np.isscalar(value) else np.array(
+                [value])
+            scale = max(np.abs(value).max(), 1.0)
+            assert np.abs(got[key].ravel() - value).max() <= 1e-9 * scale, (name, key, k)
+        assert np.all(got["f_ref"] >= x["f_min"]) and np.all(got["f_ref"] <= x["f_max"])
+
+
+def test_calibration_makes_q_hat_the_calibration_pose(loaded):
+    step = control_step(loaded, "rigid_arm")
+    theta0 = np.array([3.0, -12.0, 40.0])  # many turns already wound: any offset works
+    step.calibrate(theta0)
+    out = step.tick(theta0, np.zeros(3), 0.002)
+    assert np.allclose(out.q_hat, step.module.params["calibration"]["q0"], atol=1e-10)
+    assert out.converged[0] == 1.0
+
+
+def test_tracking_error_produces_torque_towards_the_target(loaded):
+    """q̂ at the lower stop, q_ref 0.2 rad above: the shoulder is driven up, within the limits."""
+    step = control_step(loaded, "rigid_arm")
+    step.calibrate(np.zeros(3))
+    step.q_ref[:] = [-np.pi / 4 + 0.2, -0.6]
+    out = step.tick(np.zeros(3), np.zeros(3), 0.002)
+    assert out.tau_ref[0] > 0
+    assert out.qp_ok[0] == 1.0
+    # −Gᵀf delivers most of the asked torque
+    assert abs(out.tau_unmet[0]) < 0.1 * abs(out.tau_ref[0])
+    assert np.allclose(out.T_ref_nm, step.wiring.sign * step.wiring.radius_m * out.f_ref_n)
+
+
+def test_integrator_is_clamped(loaded):
+    step = control_step(loaded, "rigid_arm")
+    step.calibrate(np.zeros(3))
+    step.q_ref[:] = [0.785, 0.785]
+    for _ in range(5000):
+        out = step.tick(np.zeros(3), np.zeros(3), 0.01)
+    assert np.allclose(np.abs(out.integ), step.module.params["control"]["i_limit"])
+
+
+def test_gripper_tension_mode_commands_the_clamped_tension(loaded):
+    step = control_step(loaded, "parallel_gripper")
+    step.calibrate(np.zeros(1))
+    step.command_tension(1000.0)
+    out = step.tick(np.zeros(1), np.zeros(1), 0.002)
+    assert out.f_ref_n[0] == step.wiring.f_max_n[0]
+    assert out.T_ref_nm[0] == pytest.approx(step.wiring.sign[0] * 0.016 * out.f_ref_n[0])
+
+
+def test_stalled_gripper_reports_the_object_width(loaded):
+    """Jaws stopped 30 mm apart by an object: the estimate reads 30 mm, whatever was asked."""
+    step = control_step(loaded, "parallel_gripper")
+    step.calibrate(np.zeros(1))
+    step.command_width(0.0)
+    w = step.module.params["control"]["width"]
+    q_obj = (0.030 - w["open_m"]) / w["per_master"]
+    l = step.module["H"](np.array([q_obj]))[0] + step.l0
+    theta = -l / (step.wiring.radius_m * step.wiring.sign)
+    for _ in range(3):
+        step.tick(theta, np.zeros(1), 0.002)
+    assert step.width_m() == pytest.approx(0.030, abs=1e-9)
+    assert step.q_ref[0] == pytest.approx(0.035)  # asked to close fully: 35 mm per jaw
+
+
+def test_width_mode_is_refused_where_the_module_has_none(loaded):
+    from runtime.errors import RefusedCommand
+
+    with pytest.raises(RefusedCommand, match="no width mode"):
+        control_step(loaded, "multi_finger_gripper").command_width(0.02)
