@@ -71,14 +71,17 @@ def estimator(model: WireModel, max_iter: int) -> ca.Function:
 
 
 def velocity(model: WireModel) -> ca.Function:
-    """dq̂ = argmin ‖G dq − dl‖² (lightly regularised where G loses rank)."""
+    """dq̂ = argmin ‖G dq − dl‖² (lightly regularised where G loses rank).
+
+    Takes G rather than q̂: the step computes G(q̂) once for this and the QP.
+    """
     nq, nw = model.q.numel(), model.lengths.numel()
     dl = ca.SX.sym("dl", nw)
-    G = model.jacobian
+    G = ca.SX.sym("G", nw, nq)
     JtJ = G.T @ G
     reg = 1e-12 * (ca.trace(JtJ) / nq + 1e-30)
     dq = ca.solve(JtJ + reg * ca.SX.eye(nq), G.T @ dl)
-    return ca.Function("velocity", [model.q, dl], [dq], ["q", "dl"], ["dq_hat"])
+    return ca.Function("velocity", [G, dl], [dq], ["G", "dl"], ["dq_hat"])
 
 
 def follower(model: WireModel) -> ca.Function:
@@ -149,7 +152,7 @@ def step(model: WireModel, est: ca.Function, vel: ca.Function, fol: ca.Function,
                                                  x["tol"])
     g_fn = ca.Function("G_step", [model.q], [model.jacobian])
     G = g_fn(q_hat)
-    dq_hat = vel(q_hat, dl)
+    dq_hat = vel(G, dl)
     mode = x["tension_mode"]
     tau_ref, integ = fol(q_hat, x["q_ref"], x["dq_ref"], dq_hat, x["integ"], x["kp"], x["kd"],
                          x["ki"], x["i_limit"], x["dt"], mode)

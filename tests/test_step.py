@@ -40,7 +40,7 @@ def composed_tick(sym, x):
     q_hat, residual, iterations, converged = sym["estimator"](l, x["l0"], x["q_prev"],
                                                              x["q_lo"], x["q_hi"], x["tol"])
     G = sym["G"](q_hat)
-    dq_hat = sym["velocity"](q_hat, dl)
+    dq_hat = sym["velocity"](G, dl)
     tau, integ = sym["follower"](q_hat, x["q_ref"], x["dq_ref"], dq_hat, x["integ"], x["kp"],
                                  x["kd"], x["ki"], x["i_limit"], x["dt"], x["tension_mode"])
     f_qp, _, ok = sym["tension_qp"](G, tau, x["lam"], x["f_min"], x["f_max"])
