@@ -25,7 +25,6 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import replace
 
 import can
 
@@ -42,6 +41,9 @@ log = logging.getLogger(__name__)
 
 #: Default reply deadline, for the 500 Hz loop: 8 frames need up to 1.28 ms on a 1 Mbit/s bus.
 REPLY_DEADLINE_S = 0.0018
+#: Frames a tick reads before sending (left from the last tick) and after its deadline, at most.
+_MAX_STALE_FRAMES = 64
+_MAX_OVERTIME_FRAMES = 16
 
 
 class _Motor:
@@ -200,7 +202,10 @@ class MotorUnitDriver:
         events: list[ev.Event] = []
         dropped_before = self.stats.dropped_frames
         recv, send = self.bus.recv, self.bus.send
-        while (msg := recv(0.0)) is not None:
+        for _ in range(_MAX_STALE_FRAMES):
+            msg = recv(0.0)
+            if msg is None:
+                break
             self._handle(msg, events)
         for m, c in zip(motors, commands, strict=True):
             if not math.isfinite(c.torque_nm + c.velocity_rad_s + c.kd_nm_s_rad):
@@ -229,10 +234,17 @@ class MotorUnitDriver:
         deadline = time.perf_counter() + (
             self.reply_deadline_s if deadline_s is None else deadline_s
         )
+        # Past the deadline, frames already buffered still count: they arrived in time even if
+        # this thread was descheduled meanwhile. A bounded number, so a babbling bus cannot hold
+        # the tick.
+        overtime_frames = _MAX_OVERTIME_FRAMES
         while waiting:
             remaining = deadline - time.perf_counter()
             if remaining <= 0.0:
-                break
+                if not overtime_frames:
+                    break
+                overtime_frames -= 1
+                remaining = 0.0
             msg = recv(remaining)
             if msg is None:
                 break
@@ -257,18 +269,17 @@ class MotorUnitDriver:
             missing[m.cfg.can_id] = missing.get(m.cfg.can_id, 0) + 1
             events.append(ev.MissingReply(m.cfg.name, m.cfg.can_id))
         m.stale_ticks += 1
-        return replace(m.feedback, fresh=False, age_ticks=m.stale_ticks)
+        return m.feedback._replace(fresh=False, age_ticks=m.stale_ticks)
 
     def _handle(self, msg: can.Message, events: list[ev.Event]) -> bool:
         """Account for one received frame; True if it was an awaited reply."""
-        parsed = self._parse(msg, events)
-        if parsed is None:
+        m = self._check(msg, events)
+        if m is None:
             return False
-        m, frame = parsed
-        ctype = frame.comm_type
-        if ctype in (p.CommType.FEEDBACK, p.CommType.ACTIVE_REPORT):
+        ctype = (msg.arbitration_id >> 24) & 0x1F
+        if ctype == p.CommType.FEEDBACK or ctype == p.CommType.ACTIVE_REPORT:
             try:
-                fb = p.decode_feedback(frame, m.cfg.ranges)
+                fb = p.decode_feedback(msg, m.cfg.ranges)
             except p.MalformedFrame:
                 self.stats.dropped_frames += 1
                 return False
@@ -289,7 +300,7 @@ class MotorUnitDriver:
                 return True
             return False
         if ctype == p.CommType.FAULT_REPORT:
-            report = p.decode_reply(frame, m.cfg.ranges)
+            report = p.decode_reply(msg, m.cfg.ranges)
             assert isinstance(report, p.FaultReport)
             self.stats.fault_reports += 1
             events.append(
@@ -297,11 +308,11 @@ class MotorUnitDriver:
             )
             return False
         self.stats.unknown_frames += 1
-        events.append(ev.UnknownId(frame.arbitration_id))
+        events.append(ev.UnknownId(msg.arbitration_id))
         return False
 
-    def _parse(self, msg: can.Message, events: list[ev.Event]) -> tuple[_Motor, p.Frame] | None:
-        """Drop (and count) malformed frames, report strangers, else (motor, frame)."""
+    def _check(self, msg: can.Message, events: list[ev.Event]) -> _Motor | None:
+        """Drop (and count) malformed frames, report strangers, else the sending motor."""
         aid = msg.arbitration_id
         if (
             msg.is_error_frame
@@ -319,8 +330,7 @@ class MotorUnitDriver:
         if m is None:
             self.stats.unknown_frames += 1
             events.append(ev.UnknownId(aid))
-            return None
-        return m, p.Frame(aid, bytes(msg.data))
+        return m
 
     # ------------------------------------------------------------------ requests outside the loop
 
@@ -404,14 +414,13 @@ class MotorUnitDriver:
         self, msg: can.Message, accept: Callable[[p.Reply], bool], replies: dict[int, p.Reply]
     ) -> None:
         events: list[ev.Event] = []
-        parsed = self._parse(msg, events)
+        m = self._check(msg, events)
         for e in events:
             log.warning("during set-up: %s", e)
-        if parsed is None:
+        if m is None:
             return
-        m, frame = parsed
         try:
-            reply = p.decode_reply(frame, m.cfg.ranges)
+            reply = p.decode_reply(msg, m.cfg.ranges)
         except p.MalformedFrame:
             self.stats.dropped_frames += 1
             return

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -58,12 +59,12 @@ class MotorCommand:
 FREE = MotorCommand()
 
 
-@dataclass(frozen=True, slots=True)
-class MotorFeedback:
+class MotorFeedback(NamedTuple):
     """One motor's state after a tick, in raw motor coordinates (the config's sign is not applied).
 
     `fresh` is False when this tick's reply did not arrive: the values are then
     those of the last reply that did (`age_ticks` says how many ticks ago).
+    A NamedTuple, not a dataclass, because four are built every tick.
     """
 
     name: str

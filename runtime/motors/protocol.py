@@ -14,7 +14,12 @@ round-trip error is below one LSB and never positive), decode
 clamped, as the motor would saturate them anyway; NaN raises ValueError because
 no frame means "not a number" and sending one would hide a bug upstream.
 
-Decoders raise `MalformedFrame` (a ValueError) for a frame that cannot be what
+The values built on every tick (`Frame`, `OperationControl`, `Feedback`) are
+NamedTuples: a frozen dataclass costs about 2.5 µs to build, a tick builds a
+dozen, and the lock-step tick budget is 100 µs. The rest are frozen dataclasses.
+
+Decoders take any `FrameLike` (a `Frame`, or a received `can.Message` without
+copying it) and raise `MalformedFrame` (a ValueError) for a frame that cannot be what
 it claims to be; the driver catches it, drops the frame and counts it.
 """
 
@@ -24,6 +29,7 @@ import math
 import struct
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
+from typing import NamedTuple, Protocol
 
 from runtime.motors.ranges import (
     PARAMS_BY_INDEX,
@@ -99,8 +105,7 @@ class FaultWord(IntFlag):
 NO_FAULTS = FeedbackFault(0)
 
 
-@dataclass(frozen=True, slots=True)
-class Frame:
+class Frame(NamedTuple):
     """One extended CAN data frame as the protocol sees it."""
 
     arbitration_id: int
@@ -117,6 +122,16 @@ class Frame:
     @property
     def dest(self) -> int:
         return self.arbitration_id & 0xFF
+
+
+class FrameLike(Protocol):
+    """Anything with an identifier and data: a `Frame`, or a received `can.Message` as it is."""
+
+    @property
+    def arbitration_id(self) -> int: ...
+
+    @property
+    def data(self) -> bytes | bytearray: ...
 
 
 def make_id(comm_type: int, area2: int, dest: int) -> int:
@@ -150,8 +165,7 @@ class GetDeviceId:
     host_id: int
 
 
-@dataclass(frozen=True, slots=True)
-class OperationControl:
+class OperationControl(NamedTuple):
     """Type 1: the motor runs `t = kd (v_set - v) + kp (p_set - p) + t_ff`."""
 
     motor_id: int
@@ -287,17 +301,14 @@ def active_report(motor_id: int, host_id: int, *, enabled: bool) -> Frame:
     return Frame(make_id(CommType.ACTIVE_REPORT, host_id, motor_id), data)
 
 
-def _check_length(frame: Frame) -> None:
-    if len(frame.data) != 8:
-        raise MalformedFrame(f"frame 0x{frame.arbitration_id:08X} has {len(frame.data)} bytes")
-
-
-def decode_request(frame: Frame, ranges: ModelRanges) -> Request:
+def decode_request(frame: FrameLike, ranges: ModelRanges) -> Request:
     """A host → motor frame as a typed request (what the firmware receives)."""
-    _check_length(frame)
-    ctype, area2, motor, data = frame.comm_type, frame.area2, frame.dest, frame.data
+    aid, data = frame.arbitration_id, frame.data
+    if len(data) != 8:
+        raise MalformedFrame(f"frame 0x{aid:08X} has {len(data)} bytes")
+    ctype, area2, motor = (aid >> 24) & 0x1F, (aid >> 8) & 0xFFFF, aid & 0xFF
     host = area2 & 0xFF
-    if ctype == CommType.OPERATION_CONTROL:
+    if ctype == 1:  # operation control: the hot path of the simulated firmware
         r = ranges
         p_u, v_u, kp_u, kd_u = _U16.unpack(data)
         return OperationControl(
@@ -343,8 +354,7 @@ class DeviceId:
     uid: int
 
 
-@dataclass(frozen=True, slots=True)
-class Feedback:
+class Feedback(NamedTuple):
     """Type 2 (or a type-24 active report in the same layout)."""
 
     motor_id: int
@@ -436,15 +446,16 @@ _MODES = tuple(MotorMode)
 _FAULTS = tuple(FeedbackFault(i) for i in range(64))
 
 
-def decode_feedback(frame: Frame, ranges: ModelRanges) -> Feedback:
+def decode_feedback(frame: FrameLike, ranges: ModelRanges) -> Feedback:
     """The type-2 layout (used by types 2 and 24); the hot path of every tick."""
-    _check_length(frame)
-    aid = frame.arbitration_id
-    r = ranges
+    aid, data = frame.arbitration_id, frame.data
+    if len(data) != 8:
+        raise MalformedFrame(f"frame 0x{aid:08X} has {len(data)} bytes")
     mode = (aid >> 22) & 0x3
     if mode == 3:
         raise MalformedFrame("type-2 frame with mode field 3")
-    a_u, v_u, t_u, temp_u = _U16.unpack(frame.data)
+    r = ranges
+    a_u, v_u, t_u, temp_u = _U16.unpack(data)
     return Feedback(
         (aid >> 8) & 0xFF,
         aid & 0xFF,
@@ -458,23 +469,23 @@ def decode_feedback(frame: Frame, ranges: ModelRanges) -> Feedback:
     )
 
 
-def decode_reply(frame: Frame, ranges: ModelRanges) -> Reply:
+def decode_reply(frame: FrameLike, ranges: ModelRanges) -> Reply:
     """A motor → host frame as a typed reply (what the driver receives)."""
-    _check_length(frame)
-    ctype = frame.comm_type
-    motor = (frame.arbitration_id >> 8) & 0xFF
-    host = frame.dest
+    aid, data = frame.arbitration_id, bytes(frame.data)
+    if len(data) != 8:
+        raise MalformedFrame(f"frame 0x{aid:08X} has {len(data)} bytes")
+    ctype, motor, host = (aid >> 24) & 0x1F, (aid >> 8) & 0xFF, aid & 0xFF
     if ctype in (CommType.FEEDBACK, CommType.ACTIVE_REPORT):
         return decode_feedback(frame, ranges)
     if ctype == CommType.GET_ID:
-        return DeviceId(motor, int.from_bytes(frame.data, "little"))
+        return DeviceId(motor, int.from_bytes(data, "little"))
     if ctype == CommType.READ_PARAM:
-        status = (frame.arbitration_id >> 16) & 0xFF
+        status = (aid >> 16) & 0xFF
         if status > 1:
             raise MalformedFrame(f"read-parameter reply with status {status}")
-        index, _, raw = _PARAM.unpack(frame.data)
+        index, _, raw = _PARAM.unpack(data)
         return ParamValue(motor, host, index, raw, status == 0)
     if ctype == CommType.FAULT_REPORT:
-        fault_word, warning_word = _WORDS.unpack(frame.data)
+        fault_word, warning_word = _WORDS.unpack(data)
         return FaultReport(motor, host, FaultWord(fault_word), warning_word)
     raise MalformedFrame(f"no reply of communication type {ctype}")

@@ -139,7 +139,9 @@ class SimUnit:
             self.advance(self.tick_s)
 
     def _advance(self, dt_s: float) -> None:
-        torques = np.array([m.output_torque_nm() for m in self._ordered])
+        torques = np.array(
+            [m.output_torque_nm() if m.torque_stale else m.torque_nm for m in self._ordered]
+        )
         self.plant.apply_torques(torques)
         self.plant.advance(dt_s)
         self.time_s += dt_s
@@ -206,12 +208,10 @@ class SimBus(can.BusABC):
             self._pacer = threading.Thread(target=self._pace, name="dwd-sim-clock", daemon=True)
             self._pacer.start()
 
-    def _now(self) -> float:
-        return self.unit.time_s if self._lockstep else time.monotonic()
-
     def _schedule(self, delay_s: float, frame: p.Frame) -> None:
+        due_s = (self.unit.time_s if self._lockstep else time.monotonic()) + delay_s
         with self._cond:
-            heapq.heappush(self._queue, (self._now() + delay_s, next(self._seq), frame))
+            heapq.heappush(self._queue, (due_s, next(self._seq), frame))
             if not self._lockstep:  # in lock-step nobody waits
                 self._cond.notify_all()
 

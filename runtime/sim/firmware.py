@@ -141,11 +141,13 @@ class SimMotor:
         self.command = _ZERO_COMMAND
         self.commanded = False  # a type-1 arrived since the unit last advanced
         self.torque_nm = 0.0
+        self.torque_stale = True  # torque_nm must be recomputed before it is applied
         self.thermal_c = AMBIENT_C + float(rng.normal(0.0, 0.3))
         self.last_rx_s = 0.0
         self.active_report = False
         self._next_report_s = 0.0
         self._noise_block: list[float] = []
+        self._can_timeout_s = 0.0
 
     # ------------------------------------------------------------------ state seen from outside
 
@@ -163,15 +165,18 @@ class SimMotor:
 
     @property
     def can_timeout_s(self) -> float:
-        return int(self.params[_CAN_TIMEOUT]) / CAN_TIMEOUT_TICKS_PER_S
+        """The canTimeout parameter in seconds (0: off)."""
+        return self._can_timeout_s
 
     def observe(self, shaft_rad: float, velocity_rad_s: float) -> None:
         """The plant's shaft state (multi-turn angle, velocity) after it moved."""
         self.shaft_rad = shaft_rad
         self.velocity_rad_s = velocity_rad_s
+        self.torque_stale = True
 
     def output_torque_nm(self) -> float:
         """The torque the motor applies now, from its last command and the observed state."""
+        self.torque_stale = False
         if self.mode is not p.MotorMode.RUN or self.params[_RUN_MODE] != 0:
             self.torque_nm = 0.0
             return 0.0
@@ -187,6 +192,7 @@ class SimMotor:
             cap = self.ranges.torque_nm * max(0.0, 1.0 - abs(v) / NO_LOAD_SPEED_RAD_S)
             t = min(t, cap) if t > 0.0 else max(t, -cap)
         self.torque_nm = t
+        self.torque_stale = False
         return t
 
     # ------------------------------------------------------------------ the bus side
@@ -199,7 +205,7 @@ class SimMotor:
             log.debug("motor %d ignores malformed frame 0x%08X", self.can_id, frame.arbitration_id)
             return []
         self.last_rx_s = now_s
-        out = self._absorb_injected()
+        out = self._absorb_injected() if self.faults.injected else []
         if isinstance(req, p.OperationControl):
             self.command = req
             self.commanded = True
@@ -217,6 +223,7 @@ class SimMotor:
         return self._send(out)
 
     def _apply(self, req: p.Request, now_s: float) -> None:
+        self.torque_stale = True
         if isinstance(req, p.Enable):
             if not self.latched:
                 self.mode = p.MotorMode.RUN
@@ -234,6 +241,8 @@ class SimMotor:
                 value = req.value
                 assert value is not None
                 self.params[req.index] = param.clamp(value)
+                if req.index == _CAN_TIMEOUT:
+                    self._can_timeout_s = int(self.params[_CAN_TIMEOUT]) / CAN_TIMEOUT_TICKS_PER_S
         elif isinstance(req, p.SaveParams):
             self.saved_params = dict(self.params)
         elif isinstance(req, p.ActiveReport):
@@ -283,16 +292,18 @@ class SimMotor:
 
     def step(self, dt_s: float, now_s: float) -> list[Outgoing]:
         """Let `dt_s` pass (the unit calls this after the plant moved): heat, watchdog, reports."""
-        rise = THERMAL_RISE_AT_RATED_C * (self.torque_nm / RATED_TORQUE_NM) ** 2
+        load = self.torque_nm / RATED_TORQUE_NM
+        rise = THERMAL_RISE_AT_RATED_C * load * load
         self.thermal_c += (AMBIENT_C + rise - self.thermal_c) * min(1.0, dt_s / THERMAL_TAU_S)
-        out = self._absorb_injected()
-        if self.temperature_c > OVERTEMPERATURE_C:
+        out = self._absorb_injected() if self.faults.injected else []
+        if self.faults.overheat or self.thermal_c > OVERTEMPERATURE_C:
             out += self._latch(p.FeedbackFault.OVERTEMPERATURE)
-        timeout_s = self.can_timeout_s
+        timeout_s = self._can_timeout_s
         if timeout_s and self.mode is p.MotorMode.RUN and now_s - self.last_rx_s > timeout_s:
             log.info("motor %d: canTimeout (%.3f s) expired, reset mode", self.can_id, timeout_s)
             self.mode = p.MotorMode.RESET
             self.command = _ZERO_COMMAND
+            self.torque_stale = True
         if self.active_report and now_s >= self._next_report_s:
             self._next_report_s = now_s + ACTIVE_REPORT_PERIOD_S
             out.append(self.status(p.CommType.ACTIVE_REPORT))
@@ -308,6 +319,7 @@ class SimMotor:
         if not new:
             return []
         self.latched |= new
+        self.torque_stale = True
         self.mode = p.MotorMode.RESET
         self.command = _ZERO_COMMAND
         self.torque_nm = 0.0

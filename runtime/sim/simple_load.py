@@ -45,33 +45,49 @@ class SimpleLoadParams:
 
 
 class SimpleLoad:
-    """Independent one-axis loads, one per motor (implements `MotorPlant`)."""
+    """Independent one-axis loads, one per motor (implements `MotorPlant`).
+
+    The state is kept in Python floats: for four motors a loop is several times
+    cheaper than numpy's per-call overhead, and the lock-step tick budget is
+    tens of microseconds.
+    """
 
     def __init__(self, params: SimpleLoadParams, initial_angle_rad: np.ndarray) -> None:
         self.params = params
-        self.angle_rad = np.array(initial_angle_rad, dtype=float)
-        self.velocity_rad_s = np.zeros_like(self.angle_rad)
-        self.taut_rad = self.angle_rad + params.wire_slack_rad
-        self._torque_nm = np.zeros_like(self.angle_rad)
+        self.angle_rad: list[float] = [float(a) for a in initial_angle_rad]
+        self.velocity_rad_s: list[float] = [0.0] * len(self.angle_rad)
+        self.taut_rad: list[float] = [a + params.wire_slack_rad for a in self.angle_rad]
+        self._torque_nm: list[float] = [0.0] * len(self.angle_rad)
 
     def motor_state(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.angle_rad.copy(), self.velocity_rad_s.copy()
+        return np.array(self.angle_rad), np.array(self.velocity_rad_s)
 
     def apply_torques(self, torque_nm: np.ndarray) -> None:
-        self._torque_nm[:] = torque_nm
+        self._torque_nm = [float(t) for t in torque_nm]
 
     def wire_torque_nm(self) -> np.ndarray:
         """The torque the wire puts on each shaft (≤ 0: it only pulls)."""
         k = self.params.wire_stiffness_nm_rad
-        return -k * np.maximum(self.angle_rad - self.taut_rad, 0.0)
+        return np.array(
+            [-k * max(a - t, 0.0) for a, t in zip(self.angle_rad, self.taut_rad, strict=True)]
+        )
 
     def advance(self, dt_s: float) -> None:
         """One semi-implicit Euler step (velocity first, then angle)."""
         p = self.params
-        v = self.velocity_rad_s
-        friction = p.viscous_nm_s_rad * v + p.coulomb_nm * np.tanh(v / p.coulomb_smoothing_rad_s)
-        total = self._torque_nm - friction
-        if p.wire_stiffness_nm_rad:
-            total += self.wire_torque_nm()
-        v += total * (dt_s / p.inertia_kg_m2)
-        self.angle_rad += v * dt_s
+        k, b, c, v_eps = (
+            p.wire_stiffness_nm_rad,
+            p.viscous_nm_s_rad,
+            p.coulomb_nm,
+            p.coulomb_smoothing_rad_s,
+        )
+        gain = dt_s / p.inertia_kg_m2
+        angles, velocities, taut = self.angle_rad, self.velocity_rad_s, self.taut_rad
+        for i, torque in enumerate(self._torque_nm):
+            a, v = angles[i], velocities[i]
+            total = torque - b * v - c * math.tanh(v / v_eps)
+            if a > taut[i]:
+                total -= k * (a - taut[i])
+            v += total * gain
+            velocities[i] = v
+            angles[i] = a + v * dt_s

@@ -1,0 +1,52 @@
+"""RobStride RS00 motors over python-can: pure protocol, model ranges, turn counting, driver.
+
+Layers, each usable alone:
+- `protocol`: frames ⇄ typed values, no I/O (`Frame`, encoders, `decode_request`,
+  `decode_reply`); `ranges`: the per-model range table and the parameter table.
+- `turns`: multi-turn position from the ±4π angle.
+- `config`: `MotorUnitConfig.from_params(manifest["params"])`.
+- `driver`: `MotorUnitDriver(bus, config)`, one `tick(commands) -> TickResult` per
+  control tick; `events`: the commands, feedback and events a tick uses.
+- `bus`: `open_bus("sim" | "sim-realtime" | "virtual:CH" | "socketcan:can0", can_log)`.
+
+The driver works in raw motor coordinates; each motor's `sign` rides along in
+the config for the control step to apply.
+"""
+
+from runtime.motors.bus import open_bus
+from runtime.motors.config import MotorConfig, MotorUnitConfig, example_params
+from runtime.motors.driver import MotorUnitDriver
+from runtime.motors.events import (
+    DriveMode,
+    Event,
+    FaultBits,
+    FaultReport,
+    LateReply,
+    MissingReply,
+    ModeChanged,
+    MotorCommand,
+    MotorFeedback,
+    SendFailed,
+    TickResult,
+    UnknownId,
+)
+
+__all__ = [
+    "DriveMode",
+    "Event",
+    "FaultBits",
+    "FaultReport",
+    "LateReply",
+    "MissingReply",
+    "ModeChanged",
+    "MotorCommand",
+    "MotorConfig",
+    "MotorFeedback",
+    "MotorUnitConfig",
+    "MotorUnitDriver",
+    "SendFailed",
+    "TickResult",
+    "UnknownId",
+    "example_params",
+    "open_bus",
+]
