@@ -12,6 +12,8 @@ from dwd_codegen.errors import Problem
 from dwd_codegen.schema import Reader
 from dwd_codegen.spec import BASE, ModuleSpec, MotorUnitSpec, Spec
 
+MAX_DIM = 4  # masters and wires per module: 3⁴ = 81 active sets in the exact solvers
+
 
 def check_spec(spec: Spec, top: Reader) -> None:
     if isinstance(spec, MotorUnitSpec):
@@ -116,6 +118,13 @@ def _check_module(spec: ModuleSpec, top: Reader) -> None:
                 if point.link not in links:
                     pr.child("path", None).child(p, None).child("link", None).fail(
                         f"routing point on unknown link '{point.link}'; links are {sorted(links)}")
+    if len(spec.masters) > MAX_DIM:
+        top.get("masters").fail(f"{len(spec.masters)} masters; at most {MAX_DIM} (the estimator "
+                                "solves its steps exactly over every active set); tie joints "
+                                "to fewer masters")
+    if len(spec.wires) > MAX_DIM:
+        top.get("wires").fail(f"{len(spec.wires)} wires; at most {MAX_DIM}, the motor-unit's "
+                              "motors (the tension QP is solved exactly over every active set)")
     if spec.kind == "end_effector" and len(spec.wires) != 1:
         top.get("wires").fail("an end-effector has exactly one wire (the arm-ee detacher has one "
                               "path); split it with 'branches' for a common pulley")

@@ -26,30 +26,63 @@ def loaded(generated):
         m.close()
 
 
+def random_inputs(module, fn, spec, n: int, seed: int) -> list[dict]:
+    """Inputs inside the limits for any generated function, drawn by input name."""
+    rng = np.random.default_rng(seed)
+    lo = np.array([m.lo for m in spec.masters])
+    hi = np.array([m.hi for m in spec.masters])
+    control = module.params["control"]
+    samples = []
+    for q in random_poses(spec, n, seed):
+        h = module["H"](q)[0].copy()
+        G = module["G"](q)[0].copy()
+        near = np.clip(q + rng.normal(0, 0.03, len(q)) * (hi - lo), lo, hi)
+        by_name = {
+            "q": q, "q_hat": q, "q_prev": near, "q_ref": lo + (hi - lo) * rng.random(len(q)),
+            "q_lo": lo, "q_hi": hi, "l": h + rng.normal(0, 1e-4, len(h)),
+            "l0": rng.normal(0, 0.02, len(h)), "tol": control["estimator_tol"],
+            "dl": rng.normal(0, 0.05, len(h)), "G": G, "dq_ref": rng.normal(0, 0.5, len(q)),
+            "dq_hat": rng.normal(0, 0.5, len(q)), "integ": rng.normal(0, 0.3, len(q)),
+            "kp": control["kp"], "kd": control["kd"], "ki": control["ki"],
+            "i_limit": control["i_limit"], "lam": control["lambda"], "dt": 0.002,
+            "hold": float(rng.integers(2)), "tension_mode": float(rng.integers(2)),
+            "tau_ref": rng.normal(0, 2.0, len(q)), "f_min": np.full(len(h), 5.0),
+            "f_max": np.full(len(h), 450.0), "f_cmd": rng.uniform(0, 500, len(h)),
+            "radius": 0.016, "sign": rng.choice([-1.0, 1.0], len(h)),
+            "omega": rng.normal(0, 5, len(h)),
+        }
+        by_name["theta"] = -(h + by_name["l0"]) / (by_name["radius"] * by_name["sign"])
+        samples.append({k: by_name[k] for k in fn.name_in()})
+    return samples
+
+
 @pytest.mark.parametrize("name", BODY_MODULES)
 def test_every_generated_function_matches_symbolic(name, loaded, specs):
+    """1,000 inputs per function; the difference ≤ 1e-12 of the value's size."""
     from dwd_codegen.functions import module_functions
     from dwd_codegen.model import build
 
     spec = specs[name]
-    poses = random_poses(spec, N_SAMPLES, seed=hash(name) % 2**32)
-    symbolic = {f.name(): f for f in module_functions(spec, build(spec))}
     module = loaded[name]
-    assert set(symbolic) <= set(module.functions)
-    for fname, f in symbolic.items():
-        if f.name_in() != ["q"]:
-            continue  # functions of more than q are checked in their own tests
-        expected = f.map(N_SAMPLES)(poses.T)
+    symbolic = module_functions(spec, build(spec))
+    assert {f.name() for f in symbolic} == set(module.functions)
+    for f in symbolic:
+        inputs = random_inputs(module, f, spec, N_SAMPLES, seed=len(f.name()))
+        batch = f.map(N_SAMPLES)
+        stacked = [np.hstack([np.asarray(x[name], dtype=float).reshape(
+            f.size1_in(i), f.size2_in(i), order="F") for x in inputs])
+            for i, name in enumerate(f.name_in())]
+        expected = batch(*stacked)
         expected = expected if isinstance(expected, list | tuple) else [expected]
-        for k, q in enumerate(poses):
-            got = module[fname](q)
+        gen = module[f.name()]
+        for k, x in enumerate(inputs):
+            got = gen(*[x[n] for n in f.name_in()])
             for o, (g, e) in enumerate(zip(got, expected, strict=True)):
-                rows = f.size1_out(o)
-                cols = f.size2_out(o)
+                rows, cols = f.size1_out(o), f.size2_out(o)
                 want = np.array(e[:, k * cols:(k + 1) * cols]).reshape(rows, cols)
-                g = np.asarray(g).reshape(rows, cols)
+                g = np.asarray(g).reshape(rows, cols, order="F")
                 scale = max(np.abs(want).max(), 1e-3)
-                assert np.abs(g - want).max() <= 1e-12 * scale, (fname, q)
+                assert np.abs(g - want).max() <= 1e-12 * scale, (f.name(), f.name_out(o), x)
 
 
 @pytest.mark.parametrize("name", BODY_MODULES)

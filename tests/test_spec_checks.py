@@ -201,3 +201,13 @@ def test_check_command_on_a_missing_file(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "dwd_codegen", "check",
                            str(tmp_path / "nope.yaml")], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2 and "cannot read" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_more_wires_than_the_exact_qp_takes(tmp_path):
+    d = original("rigid_arm")
+    for k in range(2):
+        extra = copy.deepcopy(d["wires"][0])
+        extra["name"] = f"w_extra{k}"
+        extra["slot"] = 4 + k
+        d["wires"].append(extra)
+    only(problems_of(tmp_path, "rigid_arm", d), "wires", "5 wires; at most 4")
