@@ -50,7 +50,7 @@ class Pending:
     source: Path | None
     library: Path | None
     manifest: dict
-    started: float
+    codegen_s: float  # model + C generation time
 
 
 def is_current(spec: Spec, folder: Path, generator: str) -> bool:
@@ -98,7 +98,7 @@ def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
     }
     if isinstance(spec, MotorUnitSpec):
         manifest["params"] = motor_unit_params(spec)
-        return Pending(spec, folder, None, None, manifest, started)
+        return Pending(spec, folder, None, None, manifest, time.perf_counter() - started)
     from dwd_codegen.actuation import check_actuation
     from dwd_codegen.functions import module_functions
     from dwd_codegen.model import build
@@ -131,22 +131,27 @@ def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
     manifest.update(library=library.name, c_source=source.name,
                     functions={f.name(): _signature(f) for f in functions},
                     params=module_params(spec, model))
-    return Pending(spec, folder, source, library, manifest, started)
+    return Pending(spec, folder, source, library, manifest, time.perf_counter() - started)
 
 
-def compile_start(p: Pending) -> subprocess.Popen | None:
+def compile_start(p: Pending) -> tuple[subprocess.Popen | None, float]:
     if p.source is None:
-        return None
+        return None, time.perf_counter()
     compiler = shutil.which("gcc") or shutil.which("cc")
     if compiler is None:
         raise BuildError("no C compiler found: install gcc (the build step needs it; the robot "
                          "computer does not)")
     cmd = [compiler, *CFLAGS, "-o", str(p.library) + ".tmp", str(p.source), "-lm"]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return proc, time.perf_counter()
 
 
-def finish(p: Pending, proc: subprocess.Popen | None) -> float:
-    """Wait for the compiler, move the library into place, write the manifest, prune old files."""
+def finish(p: Pending, started: tuple[subprocess.Popen | None, float]) -> float:
+    """Wait for the compiler, move the library into place, write the manifest, prune old files.
+
+    Returns the compiler's wall time.
+    """
+    proc, t0 = started
     if proc is not None:
         out, _ = proc.communicate()
         if proc.returncode != 0:
@@ -159,7 +164,7 @@ def finish(p: Pending, proc: subprocess.Popen | None) -> float:
             old.unlink()
     (p.folder / "manifest.json.tmp").write_text(json.dumps(p.manifest, indent=1))
     (p.folder / "manifest.json.tmp").replace(p.folder / "manifest.json")
-    return time.perf_counter() - p.started
+    return time.perf_counter() - t0
 
 
 def spec_kind_order(spec: Spec) -> int:

@@ -110,10 +110,13 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _report(item, b) -> None:
-    p, proc = item
-    seconds = b.finish(p, proc)
-    what = p.manifest["library"] or "manifest only"
-    print(f"{p.spec.name}: built {what} in {seconds:.1f} s", flush=True)
+    p, started = item
+    gcc_s = b.finish(p, started)
+    if p.manifest["library"]:
+        print(f"{p.spec.name}: built {p.manifest['library']} (CasADi {p.codegen_s:.1f} s, "
+              f"gcc {gcc_s:.1f} s)", flush=True)
+    else:
+        print(f"{p.spec.name}: wrote manifest ({p.codegen_s:.1f} s)", flush=True)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
