@@ -45,7 +45,9 @@ def estimator(model: WireModel, max_iter: int) -> ca.Function:
     r_try = y - h_fn(q_try)
     cost_try = ca.dot(r_try, r_try)
     accept = cost_try <= cost
-    done = ca.norm_inf(d) <= tol
+    # a short step means stationarity only while the damping is negligible (d ≈ Gauss-Newton);
+    # after rejected steps a heavily damped d is short without q̂ being optimal
+    done = ca.logic_and(ca.norm_inf(d) <= tol, mu <= 1e-3)
     s_next = ca.vertcat(
         ca.if_else(accept, q_try, q),
         ca.if_else(accept, ca.fmax(mu / 3, 1e-15), ca.fmin(mu * 8, 1e8)),
