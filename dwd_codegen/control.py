@@ -44,7 +44,7 @@ def estimator(model: WireModel, max_iter: int) -> ca.Function:
     q_try = ca.fmin(ca.fmax(q + d, lo), hi)
     r_try = y - h_fn(q_try)
     cost_try = ca.dot(r_try, r_try)
-    accept = cost_try <= cost
+    accept = cost_try <= cost * (1 + 1e-12) + 1e-300  # rounding-level ties count as descent
     # a short step means stationarity only while the damping is negligible (d ≈ Gauss-Newton);
     # after rejected steps a heavily damped d is short without q̂ being optimal
     done = ca.logic_and(ca.norm_inf(d) <= tol, mu <= 1e-3)
