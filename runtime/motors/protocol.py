@@ -397,7 +397,7 @@ Reply = DeviceId | Feedback | ParamValue | FaultReport
 
 def device_id_reply(motor_id: int, uid: int) -> Frame:
     return Frame(
-        make_id(CommType.GET_ID, motor_id << 8, DEVICE_ID_REPLY_DEST),
+        make_id(CommType.GET_ID, motor_id, DEVICE_ID_REPLY_DEST),
         uid.to_bytes(8, "little"),
     )
 
