@@ -415,7 +415,10 @@ def test_can_log_records_every_frame_sent_and_received(tmp_path: Path, suffix: s
     assert len(ticks) == 4 * 10 + 4  # ten ticks and the zero-torque of close()
     # every request of set-up, ticks and close got its type-2 reply (reads answer type 17)
     assert len(replies) == len([f for f in frames if f.arbitration_id >> 24 in (1, 3, 4, 18)])
-    assert any(f.arbitration_id == 0x11007FFD or f.arbitration_id >> 24 == 17 for f in frames)
+    read_replies = [
+        f for f in frames if f.arbitration_id >> 24 == 17 and f.arbitration_id & 0xFF == 0xFD
+    ]
+    assert {(f.arbitration_id >> 8) & 0xFF for f in read_replies} == {1, 2, 3, 4}  # mechPos
 
 
 def test_can_log_rejects_unknown_formats(tmp_path: Path) -> None:
@@ -433,7 +436,7 @@ def test_driver_against_the_firmware_on_its_own_thread() -> None:
         for _ in range(100):
             result = driver.tick_torques([2.0, -2.0, 0.0, 0.0])
             assert result.all_fresh, result.events
-        assert result.feedback[0].velocity_rad_s > 5.0 > -result.feedback[1].velocity_rad_s * 0
+        assert result.feedback[0].velocity_rad_s > 5.0 and result.feedback[1].velocity_rad_s < -5.0
         firmware.unit.motors[3].faults.stop_replying = True
         result = driver.tick_torques([0.0] * 4, deadline_s=0.05)
         assert result.events == (ev.MissingReply("m3", 3),)

@@ -1,7 +1,7 @@
 """RobStride RS00 motors over python-can: pure protocol, model ranges, turn counting, driver.
 
 Layers, each usable alone:
-- `protocol`: frames ⇄ typed values, no I/O (`Frame`, encoders, `decode_request`,
+- `protocol` (vocabulary in `frame`): frames ⇄ typed values, no I/O (encoders, `decode_request`,
   `decode_reply`); `ranges`: the per-model range table and the parameter table.
 - `turns`: multi-turn position from the ±4π angle.
 - `config`: `MotorUnitConfig.from_params(manifest["params"])`.

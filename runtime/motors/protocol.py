@@ -1,26 +1,25 @@
 """RobStride private CAN protocol as pure functions: values ⇄ frames, no I/O.
 
 Every frame is a 29-bit identifier (bits 28-24 communication type, 23-8 "data
-area 2", 7-0 destination) and eight data bytes. Encoders build a `Frame`;
+area 2", 7-0 destination) and eight data bytes; the field vocabulary (`Frame`,
+`CommType`, `MotorMode`, the fault flags) lives in `frame` and is re-exported
+here. Encoders build a `Frame`;
 decoders turn a `Frame` into a typed request (host → motor) or reply
 (motor → host). `Frame` is our own value type: it becomes a `can.Message` only
 at the bus edge (`runtime.motors.bus`), so this module can be tested, fuzzed and
 reused by the simulated firmware without a bus.
 
 Scaled quantities use the manual's formulas exactly: encode
-`u = int((clamp(x) - min) * 65535 / (max - min))` (truncating, so the
-round-trip error is below one LSB and never positive), decode
-`x = u * (max - min) / 65535 + min`. Out-of-range values (±inf included) are
-clamped, as the motor would saturate them anyway; NaN raises ValueError because
-no frame means "not a number" and sending one would hide a bug upstream.
+`u = int((clamp(x) - min) * 65535 / (max - min))` (truncating: the round-trip
+error is below one LSB and never positive), decode `x = u * (max - min) / 65535
++ min`. Out-of-range values (±inf too) are clamped, as the motor would saturate
+them; NaN raises ValueError, since sending it would hide a bug upstream.
 
-The values built on every tick (`Frame`, `OperationControl`, `Feedback`) are
-NamedTuples: a frozen dataclass costs about 2.5 µs to build, a tick builds a
-dozen, and the lock-step tick budget is 100 µs. The rest are frozen dataclasses.
-
-Decoders take any `FrameLike` (a `Frame`, or a received `can.Message` without
-copying it) and raise `MalformedFrame` (a ValueError) for a frame that cannot be what
-it claims to be; the driver catches it, drops the frame and counts it.
+Values built on every tick (`Frame`, `OperationControl`, `Feedback`) are
+NamedTuples: a frozen dataclass costs ~2.5 µs to build and a tick builds a dozen.
+Decoders take any `FrameLike` (a `Frame`, or a received `can.Message` as it is)
+and raise `MalformedFrame` (a ValueError) for a frame that cannot be what it
+claims to be; the driver catches it, drops the frame and counts it.
 """
 
 from __future__ import annotations
@@ -28,9 +27,18 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
-from enum import IntEnum, IntFlag
-from typing import NamedTuple, Protocol
+from typing import NamedTuple
 
+from runtime.motors.frame import (
+    NO_FAULTS,
+    CommType,
+    FaultWord,
+    FeedbackFault,
+    Frame,
+    FrameLike,
+    MotorMode,
+    make_id,
+)
 from runtime.motors.ranges import (
     PARAMS_BY_INDEX,
     ModelRanges,
@@ -51,92 +59,6 @@ _WORDS = struct.Struct("<II")
 
 class MalformedFrame(ValueError):
     """A frame that cannot be decoded; the driver drops and counts it."""
-
-
-class CommType(IntEnum):
-    """Communication type, identifier bits 28-24."""
-
-    GET_ID = 0
-    OPERATION_CONTROL = 1
-    FEEDBACK = 2
-    ENABLE = 3
-    STOP = 4
-    SET_ZERO = 6
-    READ_PARAM = 17
-    WRITE_PARAM = 18
-    FAULT_REPORT = 21
-    SAVE = 22
-    ACTIVE_REPORT = 24
-
-
-class MotorMode(IntEnum):
-    """Mode field of a type-2 reply (identifier bits 23-22)."""
-
-    RESET = 0
-    CALIBRATION = 1
-    RUN = 2
-
-
-class FeedbackFault(IntFlag):
-    """Fault field of a type-2 reply: identifier bits 21-16, here shifted to bit 0."""
-
-    UNDERVOLTAGE = 1 << 0
-    PHASE_OVERCURRENT = 1 << 1
-    OVERTEMPERATURE = 1 << 2
-    MAGNETIC_ENCODER = 1 << 3
-    STALL_OVERLOAD = 1 << 4
-    UNCALIBRATED = 1 << 5
-
-
-class FaultWord(IntFlag):
-    """Fault word of a type-21 report (data bytes 0-3, little-endian)."""
-
-    OVERTEMPERATURE = 1 << 0
-    DRIVER_CHIP = 1 << 1
-    UNDERVOLTAGE = 1 << 2
-    OVERVOLTAGE = 1 << 3
-    PHASE_B_OVERCURRENT = 1 << 4
-    PHASE_C_OVERCURRENT = 1 << 5
-    ENCODER_UNCALIBRATED = 1 << 7
-    STALL_OVERLOAD = 1 << 14
-    PHASE_A_OVERCURRENT = 1 << 16
-
-
-NO_FAULTS = FeedbackFault(0)
-
-
-class Frame(NamedTuple):
-    """One extended CAN data frame as the protocol sees it."""
-
-    arbitration_id: int
-    data: bytes
-
-    @property
-    def comm_type(self) -> int:
-        return (self.arbitration_id >> 24) & 0x1F
-
-    @property
-    def area2(self) -> int:
-        return (self.arbitration_id >> 8) & 0xFFFF
-
-    @property
-    def dest(self) -> int:
-        return self.arbitration_id & 0xFF
-
-
-class FrameLike(Protocol):
-    """Anything with an identifier and data: a `Frame`, or a received `can.Message` as it is."""
-
-    @property
-    def arbitration_id(self) -> int: ...
-
-    @property
-    def data(self) -> bytes | bytearray: ...
-
-
-def make_id(comm_type: int, area2: int, dest: int) -> int:
-    """The 29-bit identifier from its three fields."""
-    return ((comm_type & 0x1F) << 24) | ((area2 & 0xFFFF) << 8) | (dest & 0xFF)
 
 
 def float_to_uint(x: float, lo: float, hi: float) -> int:
@@ -160,52 +82,41 @@ def uint_to_float(u: int, lo: float, hi: float) -> float:
 
 
 @dataclass(frozen=True, slots=True)
-class GetDeviceId:
+class Addressed:
+    """A request that says only who it is for and who sent it (equal only to its own type)."""
+
     motor_id: int
     host_id: int
 
 
-class OperationControl(NamedTuple):
-    """Type 1: the motor runs `t = kd (v_set - v) + kp (p_set - p) + t_ff`."""
+class GetDeviceId(Addressed):
+    __slots__ = ()
 
-    motor_id: int
-    position_rad: float
-    velocity_rad_s: float
-    kp: float
-    kd: float
-    torque_nm: float
+
+class Enable(Addressed):
+    __slots__ = ()
+
+
+class SetZero(Addressed):
+    __slots__ = ()
+
+
+class SaveParams(Addressed):
+    __slots__ = ()
 
 
 @dataclass(frozen=True, slots=True)
-class Enable:
-    motor_id: int
-    host_id: int
-
-
-@dataclass(frozen=True, slots=True)
-class Stop:
-    motor_id: int
-    host_id: int
+class Stop(Addressed):
     clear_fault: bool
 
 
 @dataclass(frozen=True, slots=True)
-class SetZero:
-    motor_id: int
-    host_id: int
-
-
-@dataclass(frozen=True, slots=True)
-class ReadParam:
-    motor_id: int
-    host_id: int
+class ReadParam(Addressed):
     index: int
 
 
 @dataclass(frozen=True, slots=True)
-class WriteParam:
-    motor_id: int
-    host_id: int
+class WriteParam(Addressed):
     index: int
     raw: bytes
 
@@ -217,16 +128,19 @@ class WriteParam:
 
 
 @dataclass(frozen=True, slots=True)
-class SaveParams:
-    motor_id: int
-    host_id: int
-
-
-@dataclass(frozen=True, slots=True)
-class ActiveReport:
-    motor_id: int
-    host_id: int
+class ActiveReport(Addressed):
     enabled: bool
+
+
+class OperationControl(NamedTuple):
+    """Type 1: the motor runs `t = kd (v_set - v) + kp (p_set - p) + t_ff`."""
+
+    motor_id: int
+    position_rad: float
+    velocity_rad_s: float
+    kp: float
+    kd: float
+    torque_nm: float
 
 
 Request = (
