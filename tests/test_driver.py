@@ -443,6 +443,17 @@ def test_driver_against_the_firmware_on_its_own_thread() -> None:
     assert all(m.mode is p.MotorMode.RESET for m in firmware.unit.motors.values())
 
 
+def test_driver_over_the_realtime_simulator() -> None:
+    with (
+        open_bus("sim-realtime", plant_factory=FREE_SPINNING) as bus,
+        MotorUnitDriver(bus, CONFIG, reply_deadline_s=0.5) as driver,
+    ):
+        for _ in range(20):
+            result = driver.tick_torques([3.0, 0.0, 0.0, 0.0])
+            assert result.all_fresh, result.events
+        assert bus.clock == "realtime" and not bus.unit.lockstep
+
+
 def test_bench_bus_prints_the_figures_as_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert bench_bus.main(["--json", "--ticks", "20", "--warmup", "5"]) == 0
     figures = json.loads(capsys.readouterr().out)

@@ -60,6 +60,22 @@ def test_manual_quantisation_formula_truncates() -> None:
     assert p.uint_to_float(32767, -14.0, 14.0) == pytest.approx(-14.0 + 32767 * 28 / 65535)
 
 
+@pytest.mark.parametrize("model", sorted(MODEL_RANGES))
+def test_decoders_use_the_manual_formula_exactly(model: str) -> None:
+    r = ranges_for(model)
+    for u in range(0, 0x10000, 97):
+        data = struct.pack(">HHHH", u, u, u, 0)
+        fb = p.decode_feedback(p.Frame((2 << 24) | (1 << 8) | 0xFD, data), r)
+        cmd = p.decode_request(p.Frame((1 << 24) | (u << 8) | 1, data[:6] + data[:2]), r)
+        assert (
+            fb.angle_rad == cmd.position_rad == p.uint_to_float(u, -r.position_rad, r.position_rad)
+        )
+        assert fb.velocity_rad_s == p.uint_to_float(u, -r.velocity_rad_s, r.velocity_rad_s)
+        assert fb.torque_nm == cmd.torque_nm == p.uint_to_float(u, -r.torque_nm, r.torque_nm)
+        assert cmd.kp == p.uint_to_float(u, 0.0, r.kp_max)
+        assert cmd.kd == p.uint_to_float(u, 0.0, r.kd_max)
+
+
 def test_encode_clamps_and_refuses_nan() -> None:
     assert p.float_to_uint(99.0, -14.0, 14.0) == 0xFFFF
     assert p.float_to_uint(-math.inf, -14.0, 14.0) == 0

@@ -34,7 +34,7 @@ from runtime.motors import protocol as p
 from runtime.motors.bus import frame_to_message
 from runtime.motors.config import MotorConfig, MotorUnitConfig
 from runtime.motors.events import MotorCommand
-from runtime.motors.ranges import CAN_TIMEOUT_TICKS_PER_S, PARAMS_BY_NAME, ParamValueType
+from runtime.motors.ranges import CAN_TIMEOUT_TICKS_PER_S, PARAMS_BY_NAME, Param, ParamValueType
 from runtime.motors.turns import TurnCounter
 
 log = logging.getLogger(__name__)
@@ -336,7 +336,7 @@ class MotorUnitDriver:
 
     def read_param(self, name: str) -> dict[str, ParamValueType]:
         """Read one parameter from every motor, by motor name."""
-        param = PARAMS_BY_NAME[name]
+        param = _param(name)
         host = self._host
         replies = self._request_all(
             lambda m: p.read_param(m.cfg.can_id, host, param.index),
@@ -354,7 +354,7 @@ class MotorUnitDriver:
 
     def write_param(self, name: str, value: float) -> None:
         """Write one parameter (RAM only) to every motor."""
-        param = PARAMS_BY_NAME[name]
+        param = _param(name)
         host = self._host
         self._request_all(
             lambda m: p.write_param(m.cfg.can_id, host, param, value), f"write {name}"
@@ -453,6 +453,15 @@ def _feedback(m: _Motor, fb: p.Feedback, position_rad: float) -> ev.MotorFeedbac
         fb.mode,
         fb.faults,
     )
+
+
+def _param(name: str) -> Param:
+    try:
+        return PARAMS_BY_NAME[name]
+    except KeyError:
+        raise ConfigError(
+            f"unknown motor parameter {name!r} ({', '.join(PARAMS_BY_NAME)})"
+        ) from None
 
 
 def _names(flags: p.FeedbackFault | p.FaultWord) -> str:

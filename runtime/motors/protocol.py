@@ -222,16 +222,17 @@ def decode_request(frame: FrameLike, ranges: ModelRanges) -> Request:
         raise MalformedFrame(f"frame 0x{aid:08X} has {len(data)} bytes")
     ctype, area2, motor = (aid >> 24) & 0x1F, (aid >> 8) & 0xFFFF, aid & 0xFF
     host = area2 & 0xFF
-    if ctype == 1:  # operation control: the hot path of the simulated firmware
+    if ctype == 1:  # operation control, the firmware's hot path: uint_to_float inlined
         r = ranges
+        p_max, v_max, t_max = r.position_rad, r.velocity_rad_s, r.torque_nm
         p_u, v_u, kp_u, kd_u = _U16.unpack(data)
         return OperationControl(
             motor,
-            uint_to_float(p_u, -r.position_rad, r.position_rad),
-            uint_to_float(v_u, -r.velocity_rad_s, r.velocity_rad_s),
-            uint_to_float(kp_u, 0.0, r.kp_max),
-            uint_to_float(kd_u, 0.0, r.kd_max),
-            uint_to_float(area2, -r.torque_nm, r.torque_nm),
+            p_u * (p_max + p_max) / 65535.0 - p_max,
+            v_u * (v_max + v_max) / 65535.0 - v_max,
+            kp_u * r.kp_max / 65535.0,
+            kd_u * r.kd_max / 65535.0,
+            area2 * (t_max + t_max) / 65535.0 - t_max,
         )
     if ctype == CommType.GET_ID:
         return GetDeviceId(motor, host)
@@ -368,14 +369,14 @@ def decode_feedback(frame: FrameLike, ranges: ModelRanges) -> Feedback:
     mode = (aid >> 22) & 0x3
     if mode == 3:
         raise MalformedFrame("type-2 frame with mode field 3")
-    r = ranges
+    p_max, v_max, t_max = ranges.position_rad, ranges.velocity_rad_s, ranges.torque_nm
     a_u, v_u, t_u, temp_u = _U16.unpack(data)
-    return Feedback(
+    return Feedback(  # uint_to_float inlined: this runs four times a tick
         (aid >> 8) & 0xFF,
         aid & 0xFF,
-        uint_to_float(a_u, -r.position_rad, r.position_rad),
-        uint_to_float(v_u, -r.velocity_rad_s, r.velocity_rad_s),
-        uint_to_float(t_u, -r.torque_nm, r.torque_nm),
+        a_u * (p_max + p_max) / 65535.0 - p_max,
+        v_u * (v_max + v_max) / 65535.0 - v_max,
+        t_u * (t_max + t_max) / 65535.0 - t_max,
         temp_u / 10.0,
         _MODES[mode],
         _FAULTS[(aid >> 16) & 0x3F],

@@ -26,6 +26,7 @@ import itertools
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -186,7 +187,8 @@ class SimBus(can.BusABC):
         self.clock = clock
         self.receive_own_messages = receive_own_messages
         self._lockstep = clock == "lockstep"
-        self._queue: list[tuple[float, int, p.Frame]] = []
+        self._queue: list[tuple[float, int, p.Frame]] = []  # (due, order, frame)
+        self._ready: deque[p.Frame] = deque()  # lock-step frames due at once: no heap needed
         self._seq = itertools.count()
         self._cond = threading.Condition()
         self.unit = SimUnit(
@@ -209,21 +211,26 @@ class SimBus(can.BusABC):
             self._pacer.start()
 
     def _schedule(self, delay_s: float, frame: p.Frame) -> None:
-        due_s = (self.unit.time_s if self._lockstep else time.monotonic()) + delay_s
+        if self._lockstep:
+            # a frame due now may skip the heap only if nothing is waiting in it: the ready
+            # frames then precede every heap frame, and recv can serve them first in order
+            if delay_s == 0.0 and not self._queue:
+                self._ready.append(frame)
+            else:
+                due_s = self.unit.time_s + delay_s
+                heapq.heappush(self._queue, (due_s, next(self._seq), frame))
+            return
+        due_s = time.monotonic() + delay_s
         with self._cond:
             heapq.heappush(self._queue, (due_s, next(self._seq), frame))
-            if not self._lockstep:  # in lock-step nobody waits
-                self._cond.notify_all()
+            self._cond.notify_all()
 
     def _message(self, frame: p.Frame) -> can.Message:
         return can.Message(
             timestamp=time.time(),
             arbitration_id=frame.arbitration_id,
             data=frame.data,
-            is_extended_id=True,
-            is_rx=True,
             channel=self.channel_name,
-            check=False,
         )
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
@@ -235,16 +242,23 @@ class SimBus(can.BusABC):
             self.unit.receive(p.Frame(msg.arbitration_id, bytes(msg.data)))
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        """In lock-step, return a frame that is due or None at once; else wait as usual."""
+        """In lock-step, return a frame that is due or None at once; else wait as usual.
+
+        A lock-step bus belongs to one thread: nothing else can make a frame due
+        while its caller waits, so waiting would only burn the timeout.
+        """
         if not self._lockstep:
             return super().recv(timeout)
-        now = self.unit.time_s
-        with self._cond:
-            while self._queue and self._queue[0][0] <= now:
-                msg = self._message(heapq.heappop(self._queue)[2])
-                if self._matches_filters(msg):
-                    return msg
-        return None
+        while True:
+            if self._ready:
+                frame = self._ready.popleft()
+            elif self._queue and self._queue[0][0] <= self.unit.time_s:
+                frame = heapq.heappop(self._queue)[2]
+            else:
+                return None
+            msg = self._message(frame)
+            if self._filters is None or self._matches_filters(msg):
+                return msg
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         deadline = None if timeout is None else time.monotonic() + timeout
