@@ -29,9 +29,12 @@ class DriveMode(StrEnum):
     CONTROL = "CONTROL"
 
 
-@dataclass(frozen=True, slots=True)
-class MotorCommand:
-    """One type-1 command; Kp is always 0 (see the module docstring)."""
+class MotorCommand(NamedTuple):
+    """One type-1 command; Kp is always 0.
+
+    The host closes every position loop itself, through the wire model. A
+    NamedTuple because the control step builds four every tick.
+    """
 
     torque_nm: float = 0.0
     velocity_rad_s: float = 0.0
