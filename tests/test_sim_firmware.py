@@ -312,6 +312,9 @@ class RecordingPlant:
     def advance(self, dt_s: float) -> None:
         self.angles += 1.0
 
+    def motor_temperature_c(self) -> np.ndarray:
+        return 60.0 + self.angles
+
 
 def test_a_registered_plant_drives_the_bus_on_its_channel() -> None:
     plants: list[RecordingPlant] = []
@@ -337,10 +340,20 @@ def test_a_registered_plant_drives_the_bus_on_its_channel() -> None:
                     can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=True)
                 )
             assert bus.unit.motors[2].mech_pos_rad == 1.0
+            fb = p.decode_reply(p.Frame(*_last_reply(bus)), RS00)
+            assert fb.temperature_c == pytest.approx(60.0, abs=0.1)  # the plant's, not ~25 °C
     finally:
         register_plant("plant-test", None)
     assert len(plants) == 1
     assert plants[0].applied[-1] == pytest.approx([2.0, 2.0], abs=RS00.lsb("torque"))
+
+
+def _last_reply(bus: SimBus) -> tuple[int, bytes]:
+    last = None
+    while (msg := bus.recv(0.0)) is not None:
+        last = msg
+    assert last is not None
+    return last.arbitration_id, bytes(last.data)
 
 
 def _run(seed: int) -> list[tuple[int, bytes]]:

@@ -15,6 +15,7 @@ implements `plant.MotorPlant` -
     motor_state() -> (angle_rad, velocity_rad_s)   # arrays, multi-turn, per motor
     apply_torques(torque_nm: np.ndarray) -> None   # held during the next advance
     advance(dt_s: float) -> None
+    motor_temperature_c() -> np.ndarray            # optional: replaces the firmware's heat model
 
 made by a `plant.PlantFactory`, `factory(motor_ids, rng) -> MotorPlant`, given either
 per bus, `can.Bus(interface="dwd-sim", plant_factory=factory)`, or per channel,

@@ -103,6 +103,9 @@ class SimUnit:
         self.lock = threading.RLock()
         self._emit = emit or (lambda delay_s, frame: None)
         self._ordered = tuple(self.motors[c] for c in self.motor_ids)
+        self._temperatures: Callable[[], np.ndarray] | None = getattr(
+            self.plant, "motor_temperature_c", None
+        )
         self._observe()
 
     def receive(self, frame: p.Frame) -> None:
@@ -156,6 +159,10 @@ class SimUnit:
         angles, velocities = self.plant.motor_state()
         for m, a, v in zip(self._ordered, angles.tolist(), velocities.tolist(), strict=True):
             m.observe(a, v)
+        if self._temperatures is not None:  # the plant models heat: it overrides the firmware's
+            for m, t in zip(self._ordered, self._temperatures().tolist(), strict=True):
+                m.thermal_c = t
+                m.external_thermal = True
 
     def _send(self, out: list[Outgoing]) -> None:
         for delay_s, frame in out:

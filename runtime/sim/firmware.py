@@ -143,6 +143,7 @@ class SimMotor:
         self.torque_nm = 0.0
         self.torque_stale = True  # torque_nm must be recomputed before it is applied
         self.thermal_c = AMBIENT_C + float(rng.normal(0.0, 0.3))
+        self.external_thermal = False  # True once the plant reports temperatures itself
         self.last_rx_s = 0.0
         self.active_report = False
         self._next_report_s = 0.0
@@ -292,9 +293,10 @@ class SimMotor:
 
     def step(self, dt_s: float, now_s: float) -> list[Outgoing]:
         """Let `dt_s` pass (the unit calls this after the plant moved): heat, watchdog, reports."""
-        load = self.torque_nm / RATED_TORQUE_NM
-        rise = THERMAL_RISE_AT_RATED_C * load * load
-        self.thermal_c += (AMBIENT_C + rise - self.thermal_c) * min(1.0, dt_s / THERMAL_TAU_S)
+        if not self.external_thermal:
+            load = self.torque_nm / RATED_TORQUE_NM
+            rise = THERMAL_RISE_AT_RATED_C * load * load
+            self.thermal_c += (AMBIENT_C + rise - self.thermal_c) * min(1.0, dt_s / THERMAL_TAU_S)
         out = self._absorb_injected() if self.faults.injected else []
         if self.faults.overheat or self.thermal_c > OVERTEMPERATURE_C:
             out += self._latch(p.FeedbackFault.OVERTEMPERATURE)

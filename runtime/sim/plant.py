@@ -35,6 +35,11 @@ class MotorPlant(Protocol):
         ...
 
 
+# Optional: a plant that models heat may also define
+#     def motor_temperature_c(self) -> np.ndarray: ...   # winding temperature per motor, °C
+# and the firmware then reports (and faults on) it instead of its own thermal model.
+
+
 #: Makes a plant for the given CAN ids; the generator is the unit's seeded stream for the
 #: plant (initial state, noise), so the same seed gives the same run.
 PlantFactory = Callable[[tuple[int, ...], np.random.Generator], MotorPlant]
