@@ -25,6 +25,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 
 import can
 
@@ -46,29 +47,18 @@ _MAX_STALE_FRAMES = 64
 _MAX_OVERTIME_FRAMES = 16
 
 
+@dataclass(slots=True)
 class _Motor:
     """What the driver keeps per motor between ticks."""
 
-    __slots__ = (
-        "awaiting",
-        "cfg",
-        "counter",
-        "faults",
-        "feedback",
-        "mode",
-        "replied",
-        "stale_ticks",
-    )
-
-    def __init__(self, cfg: MotorConfig) -> None:
-        self.cfg = cfg
-        self.counter = TurnCounter()
-        self.feedback: ev.MotorFeedback | None = None
-        self.mode = p.MotorMode.RESET
-        self.faults = p.NO_FAULTS
-        self.awaiting = False  # a command went out this tick and its reply has not come
-        self.replied = False  # this tick's reply came
-        self.stale_ticks = 0
+    cfg: MotorConfig
+    counter: TurnCounter = field(default_factory=TurnCounter)
+    feedback: ev.MotorFeedback | None = None  # set by start()
+    mode: p.MotorMode = p.MotorMode.RESET
+    faults: p.FeedbackFault = p.NO_FAULTS
+    awaiting: bool = False  # a command went out this tick and its reply has not come
+    replied: bool = False  # this tick's reply came
+    stale_ticks: int = 0
 
 
 class MotorUnitDriver:
