@@ -1,0 +1,309 @@
+"""Composing the simulated robot: the motor-unit, with whatever arm and end-effector are on it.
+
+The world is rebuilt as an MjSpec at every attach or detach: the motor-unit
+(one rotor hinge per motor), an arm fragment attached at the motor-arm
+detacher, a gripper fragment attached at the arm's `ee_mount` site, and the
+Wire Detach Units between them. The plant copies the state over by element
+name, so the part that stays attached carries on where it was.
+
+A Wire Detach Unit path is a slide joint `x` (wire wound onto its pulley since
+attach, m), a spatial tendon from a site that the slide moves (so the tendon
+is `const + x + H(q)`, H the module's own wire length) through the module's
+routing sites, and an elastic, pull-only wire on that tendon: a general
+actuator with force `-k (L - L_free) - c L̇` clamped to `[-break, 0]` (no
+push; zero when slack). An engaged convex-concave feature is a joint equality
+`x = c0 + c1 θ + c2 θ²` (winding with radius growth) to the motor's rotor, or
+`x_ee = x_bowden + c0` across the arm-ee detacher; until then it is inactive
+and the motor turns freely. The Bowden cable is taken as inextensible.
+
+The fragment's ideal tension motors and its tendons are left out: the wire
+tendon runs through the same routing sites, so the module's H(q) is the wire
+tendon's length minus its spool segment (`spool_offset_m + x`, exactly).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from runtime.errors import ConfigError, StaleModuleError
+from runtime.sim.sim_config import SimConfig
+
+WIRE_BREAK_N = 1000.0  # paper: Vectran wire tensile strength
+ARM, EE = "arm/", "ee/"
+SPOOL_MASS_KG = 1e-3   # bodies carrying a dof need a mass; the armature carries the inertia
+CONTYPE_WORLD = 1
+
+
+@dataclass(frozen=True)
+class ModuleFiles:
+    """A generated module as the simulator sees it: manifest and MuJoCo fragment, no library."""
+
+    name: str
+    kind: str
+    folder: Path
+    manifest: dict
+
+    @classmethod
+    def read(cls, generated: Path, name: str) -> ModuleFiles:
+        folder = Path(generated) / name
+        try:
+            manifest = json.loads((folder / "manifest.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise StaleModuleError(f"{folder}: no readable manifest ({exc}); run `make generate`"
+                                   ) from None
+        xml = manifest.get("mjcf")
+        if manifest.get("kind") != "motor_unit" and (not xml or not (folder / xml).is_file()):
+            raise StaleModuleError(f"{folder}: no MuJoCo fragment in the manifest; "
+                                   "run `make generate`")
+        return cls(manifest["module"], manifest["kind"], folder, manifest)
+
+    @property
+    def params(self) -> dict:
+        return self.manifest["params"]
+
+    @property
+    def xml(self) -> Path:
+        return self.folder / self.manifest["mjcf"]
+
+
+@dataclass(frozen=True)
+class WirePath:
+    """One Wire Detach Unit path of the composed world (names are MuJoCo element names)."""
+
+    name: str                 # "s0".."s5" (motor-arm slots) or "ee" (arm-ee detacher)
+    spool_joint: str
+    motor: str | None         # rotor driving it when engaged (motor-arm paths)
+    wire: str | None          # elastic wire actuator / tendon (None: Bowden slot, no gripper)
+    module_wire: str | None   # the module's wire ("arm/w_a"), whose H(q) this tendon carries
+    physical_length_m: float  # wire length the stiffness is spread over
+    spool_offset_m: float     # first segment's length at x = 0
+
+
+@dataclass
+class Layout:
+    """What `compose` built, by name; ids are resolved by the plant against the model."""
+
+    arm: ModuleFiles | None
+    ee: ModuleFiles | None
+    motors: tuple[str, ...]
+    signs: dict[str, int]
+    paths: list[WirePath] = field(default_factory=list)
+    # equality name -> (kind "motor_arm" | "arm_ee", drive joint, path name)
+    couplings: dict[str, tuple[str, str, str]] = field(default_factory=dict)
+    objects: tuple[str, ...] = ()
+    module_joints: tuple[str, ...] = ()
+
+
+def _rest_model(module: ModuleFiles) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The fragment alone at qpos0, for routing-site positions in its base frame."""
+    model = mujoco.MjModel.from_xml_path(str(module.xml))
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    return model, data
+
+
+def _fragment(module: ModuleFiles) -> mujoco.MjSpec:
+    """The fragment without its ideal tension motors and its tendons.
+
+    The plant's wire tendon runs through the same routing sites, so H(q) is
+    its length minus the spool segment; keeping the fragment's tendons as
+    well would only double the tendon kinematics of every step.
+    """
+    child = mujoco.MjSpec.from_file(str(module.xml))
+    for element in [*child.actuators, *child.tendons]:
+        child.delete(element)
+    return child
+
+
+def _wire_path(model: mujoco.MjModel, tendon: str) -> list[tuple[str, float]]:
+    """The fragment tendon's wraps in order: ("site", name) or ("pulley", divisor)."""
+    t = model.tendon(tendon).id
+    out = []
+    for k in range(model.tendon_adr[t], model.tendon_adr[t] + model.tendon_num[t]):
+        if model.wrap_type[k] == mujoco.mjtWrap.mjWRAP_PULLEY:
+            out.append(("pulley", float(model.wrap_prm[k])))
+        else:
+            out.append(("site", mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SITE,
+                                                  model.wrap_objid[k])))
+    return out
+
+
+def _offset(cfg: SimConfig) -> float:
+    return cfg.wire.wound_at_attach_m + cfg.wire.relay_length_m
+
+
+def _add_spool(cfg: SimConfig, radius_m: float, parent: mujoco.MjsBody, name: str,
+               first_site_pos: np.ndarray) -> str:
+    """A pulley's wound length as a slide joint whose site sits above the wire's first point.
+
+    The site starts `wound_at_attach + relay` above it, so even a fully unwound
+    pulley (the slide's lower limit) leaves the first segment `relay` long and
+    the tendon stays `const + x + H`.
+    """
+    w = cfg.wire
+    pos = first_site_pos + np.array([0.0, 0.0, _offset(cfg)])
+    body = parent.add_body(name=f"wdu_{name}", pos=list(pos))
+    body.mass, body.inertia, body.explicitinertial = SPOOL_MASS_KG, [1e-8] * 3, True
+    joint = f"wdu_{name}"
+    body.add_joint(name=joint, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1],
+                   armature=cfg.wdu.pulley_inertia_kg_m2 / radius_m ** 2,
+                   frictionloss=cfg.wdu.friction_n, limited=True,
+                   range=[-w.wound_at_attach_m, w.capacity_m - w.wound_at_attach_m])
+    body.add_site(name=f"{joint}_site", size=[0.002, 0, 0])
+    return joint
+
+
+def _add_wire(spec: mujoco.MjSpec, name: str, spool_joint: str,
+              wraps: list[tuple[str, float]], prefix: str) -> str:
+    """The elastic wire: spool site, then the module's routing (pulley branches included)."""
+    tendon = spec.add_tendon(name=f"wire_{name}", width=0.0008, rgba=[0.9, 0.6, 0.1, 1])
+    tendon.wrap_site(f"{spool_joint}_site")
+    if wraps[0][0] == "pulley":  # branches: the motor wire runs to the common pulley first
+        tendon.wrap_site(prefix + wraps[1][1])
+    for kind, value in wraps:
+        if kind == "pulley":
+            tendon.wrap_pulley(value)
+        else:
+            tendon.wrap_site(prefix + value)
+    gain, bias = [0.0] * 10, [0.0] * 10  # stiffness and rest length are set once compiled
+    spec.add_actuator(name=f"wire_{name}", trntype=mujoco.mjtTrn.mjTRN_TENDON,
+                      target=f"wire_{name}", gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=gain,
+                      biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=bias,
+                      forcelimited=True, forcerange=[-WIRE_BREAK_N, 0.0])
+    return f"wire_{name}"
+
+
+def _couple(spec: mujoco.MjSpec, cfg: SimConfig, name: str, joint1: str, joint2: str) -> None:
+    spec.add_equality(name=name, type=mujoco.mjtEq.mjEQ_JOINT, objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                      name1=joint1, name2=joint2, active=False,
+                      data=[0.0, 1.0] + [0.0] * 10, solref=[cfg.coupling_timeconst_s, 1.0])
+
+
+def compose(cfg: SimConfig, motor_unit: ModuleFiles, arm: ModuleFiles | None,
+            ee: ModuleFiles | None) -> tuple[mujoco.MjModel, Layout]:
+    """Build and compile the world for this assembly (an end-effector needs an arm)."""
+    if ee is not None and arm is None:
+        raise ConfigError("an end-effector mounts on an arm's arm-ee detacher; attach an arm")
+    mu = motor_unit.params
+    radius = float(mu["winding_radius_m"])
+    limit = cfg.motor.torque_limit_nm or float(mu["torque_peak_nm"])
+    spec = mujoco.MjSpec()
+    spec.modelname = "dwd_sim"
+    spec.compiler.degree = False
+    spec.option.timestep = cfg.timestep_s
+    spec.option.integrator = {"euler": mujoco.mjtIntegrator.mjINT_EULER,
+                              "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+                              "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+                              "RK4": mujoco.mjtIntegrator.mjINT_RK4}[cfg.integrator]
+    if cfg.cone == "elliptic":
+        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+        spec.option.impratio = 10.0  # firm grasps: friction as stiff as normal contact
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[2, 2, 0.1],
+                            contype=CONTYPE_WORLD, conaffinity=CONTYPE_WORLD)
+    unit = spec.worldbody.add_body(name="motor_unit", pos=[0, 0, cfg.mount_height_m])
+    detacher = unit.add_site(name="motor_arm_detacher", size=[0.01, 0, 0])
+    motors = tuple(m["name"] for m in mu["motors"])
+    layout = Layout(arm, ee, motors, {m["name"]: int(m["sign"]) for m in mu["motors"]})
+    for i, name in enumerate(motors):
+        angle = 2 * math.pi * i / len(motors)
+        body = unit.add_body(name=f"rotor_{name}",
+                             pos=[0.06 * math.cos(angle), 0.06 * math.sin(angle), 0.05])
+        body.mass, body.inertia, body.explicitinertial = SPOOL_MASS_KG, [1e-8] * 3, True
+        body.add_joint(name=f"rotor_{name}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
+                       armature=cfg.motor.rotor_inertia_kg_m2, damping=cfg.motor.viscous_nm_s_rad,
+                       frictionloss=cfg.motor.coulomb_nm)
+        spec.add_actuator(name=f"motor_{name}", trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                          target=f"rotor_{name}", ctrllimited=True, ctrlrange=[-limit, limit])
+    slot_motor = {int(s["slot"]): s["motor"] for s in mu["slots"]}
+    if arm is not None:
+        _attach_arm(spec, cfg, radius, unit, detacher, arm, slot_motor, layout)
+    if ee is not None:
+        _attach_ee(spec, cfg, radius, ee, layout)
+    layout.objects = tuple(o.name for o in cfg.objects)
+    for k, obj in enumerate(cfg.objects):
+        _add_object(spec, obj, k)
+    try:
+        model = spec.compile()
+    except ValueError as exc:
+        raise ConfigError(f"the simulated assembly does not compile: {exc}") from None
+    layout.module_joints = tuple(
+        model.joint(j).name for j in range(model.njnt)
+        if model.joint(j).name.startswith((ARM, EE)))
+    return model, layout
+
+
+def _attach_arm(spec, cfg, radius, unit, detacher, arm, slot_motor, layout) -> None:
+    if arm.kind != "arm":
+        raise ConfigError(f"{arm.name} is a {arm.kind}, not an arm")
+    rest, rest_data = _rest_model(arm)
+    spec.attach(_fragment(arm), prefix=ARM, site=detacher)
+    for wire in arm.params["wires"]:
+        slot = int(wire["slot"])
+        wraps = _wire_path(rest, wire["name"])
+        first = rest_data.site_xpos[rest.site(wraps[0][1]).id].copy()
+        joint = _add_spool(cfg, radius, unit, f"s{slot}", first)
+        tendon = _add_wire(spec, f"s{slot}", joint, wraps, ARM)
+        _motor_coupling(spec, cfg, layout, slot_motor, slot, joint)
+        length = cfg.wire.relay_length_m + float(rest_data.ten_length[rest.tendon(
+            wire["name"]).id])
+        layout.paths.append(WirePath(f"s{slot}", joint, slot_motor.get(slot), tendon,
+                                     ARM + wire["name"], length, _offset(cfg)))
+    mount = arm.params["ee_mount"]
+    slot = int(mount["wire_slot"])
+    joint = _add_spool(cfg, radius, unit, f"s{slot}", np.zeros(3))
+    _motor_coupling(spec, cfg, layout, slot_motor, slot, joint)
+    bowden = cfg.wire.bowden_length_m or 1.2 * float(np.linalg.norm(
+        rest_data.site_xpos[rest.site("ee_mount").id]))
+    layout.paths.append(WirePath(f"s{slot}", joint, slot_motor.get(slot), None, None, bowden,
+                                 _offset(cfg)))
+
+
+def _motor_coupling(spec, cfg, layout: Layout, slot_motor: dict, slot: int, joint: str) -> None:
+    motor = slot_motor.get(slot)
+    if motor is None:
+        raise ConfigError(f"slot {slot} of the motor-arm detacher has no motor behind it")
+    _couple(spec, cfg, f"engage_s{slot}", joint, f"rotor_{motor}")
+    layout.couplings[f"engage_s{slot}"] = ("motor_arm", f"rotor_{motor}", f"s{slot}")
+
+
+def _attach_ee(spec, cfg, radius, ee: ModuleFiles, layout: Layout) -> None:
+    if ee.kind != "end_effector":
+        raise ConfigError(f"{ee.name} is a {ee.kind}, not an end-effector")
+    rest, rest_data = _rest_model(ee)
+    spec.attach(_fragment(ee), prefix=EE, site=spec.site(ARM + "ee_mount"))
+    (wire,) = ee.params["wires"]
+    wraps = _wire_path(rest, wire["name"])
+    first_site = wraps[1][1] if wraps[0][0] == "pulley" else wraps[0][1]
+    first = rest_data.site_xpos[rest.site(first_site).id].copy()
+    joint = _add_spool(cfg, radius, spec.body(EE + "base"), "ee", first)
+    tendon = _add_wire(spec, "ee", joint, wraps, EE)
+    bowden = next(p for p in layout.paths if p.wire is None)
+    _couple(spec, cfg, "engage_ee", joint, bowden.spool_joint)
+    layout.couplings["engage_ee"] = ("arm_ee", bowden.spool_joint, "ee")
+    length = bowden.physical_length_m + float(rest_data.ten_length[rest.tendon(
+        wire["name"]).id])
+    layout.paths.append(WirePath("ee", joint, None, tendon, EE + wire["name"], length,
+                                 _offset(cfg)))
+
+
+def _add_object(spec: mujoco.MjSpec, obj, k: int) -> None:
+    """A free body on its own pedestal: a mocap column (static, but the plant can move it)."""
+    body = spec.worldbody.add_body(name=f"object_{obj.name}", pos=[0.4 + 0.1 * k, 0.4, 0.1])
+    body.add_freejoint(name=f"object_{obj.name}")
+    shape = mujoco.mjtGeom.mjGEOM_BOX if obj.shape == "box" else mujoco.mjtGeom.mjGEOM_CYLINDER
+    size = list(obj.size_m) + [0.0] * (3 - len(obj.size_m))
+    body.add_geom(name=f"object_{obj.name}", type=shape, size=size, mass=obj.mass_kg,
+                  friction=[obj.friction, 0.01, 0.001], condim=4, contype=CONTYPE_WORLD,
+                  conaffinity=CONTYPE_WORLD, rgba=[0.8, 0.4, 0.2, 1])
+    footprint = 0.7 * min(obj.size_m[:2]) if obj.shape == "box" else 0.7 * obj.size_m[0]
+    pedestal = spec.worldbody.add_body(name=f"pedestal_{obj.name}", mocap=True,
+                                       pos=[0.4 + 0.1 * k, 0.4, -2.0])
+    pedestal.add_geom(name=f"pedestal_{obj.name}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                      size=[footprint, footprint, 1.0], contype=CONTYPE_WORLD,
+                      conaffinity=CONTYPE_WORLD, rgba=[0.5, 0.5, 0.5, 1])

@@ -1,0 +1,122 @@
+"""`dwd bench sim`: how much faster than real time the simulated robot runs, in lock-step.
+
+Each assembly runs with a 1 kHz control tick: every tick four type-1 torque
+commands reach the simulated RS00 firmware, which answers, and the MuJoCo
+plant advances one tick (two physics steps at the default 2 kHz). The
+couplings are engaged up front (ATTACH is not what is timed) and the wires
+carry tensions of 15 ± 8 N, so arm and gripper move. Three figures, each
+simulated time over wall-clock time:
+
+- `realtime_factor`: the simulator, firmware and plant (`SimUnit` fed the
+  frames a host would send): what the simulated robot costs per second.
+- `with_driver_realtime_factor`: the whole lock-step loop as the runtime runs
+  it, the motor-unit driver on a `dwd-sim` python-can bus (adds the host's
+  side of a tick, which `dwd bench bus` times on its own).
+- `plant_realtime_factor`: the plant alone.
+
+The controller's compute is not included (`dwd bench compute`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+
+from runtime.motors import protocol as p
+from runtime.motors.config import MotorUnitConfig
+from runtime.motors.driver import MotorUnitDriver
+from runtime.sim.assembly import ModuleFiles
+from runtime.sim.can_interface import SimUnit
+from runtime.sim.mujoco_plant import MujocoPlant, plant_factory
+from runtime.sim.sim_config import SimConfig
+
+ASSEMBLIES = (("rigid_arm", "parallel_gripper"), ("continuum_arm", "multi_finger_gripper"))
+TICK_S = 0.001
+
+
+def _torques(k: int, signs: np.ndarray, radius_m: float) -> np.ndarray:
+    """Wire tensions of 15 ± 8 N at 0.5 Hz, out of phase, as motor torques."""
+    t = k * TICK_S
+    tension = 15.0 + 8.0 * np.sin(2 * math.pi * 0.5 * t + np.arange(len(signs)))
+    return signs * radius_m * tension
+
+
+def run(arm: str, ee: str, seconds: float, cfg: SimConfig, generated: Path) -> dict[str, float]:
+    """Time one assembly three ways; the figures `--json` prints."""
+    mu = ModuleFiles.read(generated, "motor_unit")
+    unit = MotorUnitConfig.from_params(mu.params)
+    ids = tuple(m.can_id for m in unit.motors)
+    signs = np.array([m.sign for m in unit.motors], dtype=float)
+    radius = float(mu.params["winding_radius_m"])
+    ticks = round(seconds / TICK_S)
+    torques = [_torques(k, signs, radius) for k in range(ticks)]
+    factory = plant_factory(arm=arm, end_effector=ee, config=cfg, generated=generated)
+
+    sim = SimUnit(ids, host_id=unit.host_id, seed=0, tick_s=TICK_S, plant_factory=factory)
+    sim.plant.engage_all()
+    for m in unit.motors:
+        sim.receive(p.enable(m.can_id, unit.host_id))
+    frames = [[p.operation_control(m.can_id, m.ranges, torque_nm=float(t))
+               for m, t in zip(unit.motors, tq, strict=True)] for tq in torques]
+    start = time.perf_counter()
+    for tick in frames:
+        for frame in tick:
+            sim.receive(frame)
+    sim_wall = time.perf_counter() - start
+    if abs(sim.time_s - ticks * TICK_S) > 1e-6:
+        raise RuntimeError(f"lock-step ran {sim.time_s} s, not {ticks * TICK_S} s")
+
+    with can.Bus(interface="dwd-sim", channel="dwd-bench-sim", clock="lockstep", seed=0,
+                 tick_s=TICK_S, motor_ids=ids, host_id=unit.host_id, plant_factory=factory,
+                 ignore_config=True) as bus:
+        bus.unit.plant.engage_all()
+        with MotorUnitDriver(bus, unit) as driver:
+            start = time.perf_counter()
+            for tq in torques:
+                driver.tick_torques(tq.tolist())
+            bus_wall = time.perf_counter() - start
+
+    alone = MujocoPlant.create(cfg, generated, ids, np.random.default_rng(0), arm=arm,
+                               end_effector=ee)
+    alone.engage_all()
+    start = time.perf_counter()
+    for tq in torques:
+        alone.apply_torques(tq)
+        alone.advance(TICK_S)
+    plant_wall = time.perf_counter() - start
+    simulated = ticks * TICK_S
+    return {"realtime_factor": round(simulated / sim_wall, 2),
+            "with_driver_realtime_factor": round(simulated / bus_wall, 2),
+            "plant_realtime_factor": round(simulated / plant_wall, 2),
+            "control_hz": round(1.0 / TICK_S), "physics_hz": round(1.0 / cfg.timestep_s),
+            "simulated_s": round(simulated, 3), "dof": int(alone.model.nv)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="dwd bench sim",
+                                 description="Real-time factor of the simulated robot in "
+                                             "lock-step with a 1 kHz control tick.")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per assembly")
+    ap.add_argument("--sim-config", type=Path, help="sim YAML overriding the defaults key by key")
+    ap.add_argument("--generated", type=Path, default=Path("generated"),
+                    help="generated modules folder (default: generated)")
+    args = ap.parse_args(argv)
+    cfg = SimConfig.load(args.sim_config)
+    results = {f"{arm}+{ee}": run(arm, ee, args.seconds, cfg, args.generated)
+               for arm, ee in ASSEMBLIES}
+    if args.json:
+        print(json.dumps({"assemblies": results}, indent=1))
+    else:
+        for name, r in results.items():
+            print(f"{name:38s} {r['realtime_factor']:6.2f}x real time (firmware + plant); "
+                  f"{r['with_driver_realtime_factor']:.2f}x with the driver; "
+                  f"{r['plant_realtime_factor']:.2f}x plant alone ({r['dof']} dof, physics "
+                  f"{r['physics_hz']} Hz, control {r['control_hz']} Hz)")
+    return 0

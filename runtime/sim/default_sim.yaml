@@ -1,0 +1,61 @@
+# The simulated robot behind "dwd-sim": every imperfection the plant models, with its default.
+# `--sim-config FILE` overrides these key by key (a file need only name what it changes).
+# Sources: [P] the paper (reference/000_2e9473f3543ecf4a.txt), [M] the RS00 manual
+# (reference/robstride-rs00-can.md), [V] Vectran fibre datasheets, [C] chosen here
+# where no source gives a number (the reason is beside it).
+physics:
+  timestep_s: 0.0005          # [C] 2 kHz: the stiff wire and the continuum springs stay well damped; must be ≤ 1 ms
+  integrator: implicitfast    # [C] joint, wire and actuator damping integrated implicitly
+  cone: pyramidal             # [C] friction cone; elliptic grips more faithfully at about half the speed
+  mount_height_m: 1.2         # [C] motor-arm detacher above the floor
+
+motor:
+  rotor_inertia_kg_m2: 1.0e-3 # [C] rotor through the 10:1 gear at the output shaft (datasheet gives none)
+  viscous_nm_s_rad: 0.01      # [C] gearbox drag
+  coulomb_nm: 0.03            # [C] gearbox dry friction
+  torque_limit_nm: null       # null: the motor-unit manifest's torque_peak_nm (14 N m [M])
+  encoder_counts_per_rev: 163840  # [M] 14-bit encoder on the rotor, before the 10:1 gear
+  feedback_latency_s: 0.0005  # [C] sampling to reply inside the motor; bus latency is the bus's
+  initial_angle_spread_rad: 3.141592653589793  # [C] shaft angles at power-up: uniform in ± this
+  thermal:                    # winding temperature from I²R losses (ground truth; see plant docs)
+    ambient_c: 25.0
+    torque_constant_nm_a: 0.875     # [M] 14 N m peak at the 16 A current limit
+    winding_resistance_ohm: 0.8     # [C]
+    thermal_resistance_k_w: 2.0     # [C] ≈ 50 K rise at the 5 N m rated torque [M]
+    time_constant_s: 600.0          # [C]
+
+wire:
+  axial_stiffness_n: 28000.0  # EA: 1000 N tensile strength [P] at ~3.5 % elongation at break [V]
+  loss_time_s: 0.0004         # [C] Kelvin-Voigt damping c = k·t of the wire
+  diameter_m: 0.001           # [P] Wire Detach Unit table
+  pulley_width_m: 0.010       # [P] ten wraps per layer: the radius grows 1 mm per layer
+  wound_at_attach_m: 0.5      # [C] wire on the pulley when a module is attached
+  capacity_m: 3.768           # [P] maximum winding length allowing for radius variation
+  relay_length_m: 0.05        # [C] wire between the winding pulley and the detacher's relay point
+  slack_at_attach_m: 0.003    # [C] a fresh module's wires hang slightly slack
+  bowden_length_m: null       # null: 1.2 × the arm's detacher-to-ee_mount distance at rest
+
+wdu:                          # Wire Detach Unit: friction between input and output tension
+  friction_n: 2.0             # [P] ±16 N average over a 0-450 N cycle: 2 + 0.062·225 ≈ 16
+  friction_per_tension: 0.062 # [P] the proportional (capstan-like) part of the same fit
+  pulley_inertia_kg_m2: 1.0e-5  # [C] pulley, shaft and feature (reflected mass r⁻²·I ≈ 40 g)
+
+engage:                       # convex-concave features (see runtime/sim/engagement.py)
+  motor_arm: {lobes: 1, capture_speed_rad_s: 3.0}  # [P] ~10 s: four paths at ~0.5 rad/s
+  arm_ee: {lobes: 6, capture_speed_rad_s: 3.0}     # [P] ~1 s: one path at ~0.5 rad/s
+  coupling_timeconst_s: 0.002 # [C] stiffness of an engaged feature (≥ 2 physics steps)
+
+objects:                      # placed where the gripper's grasp site is at the given arm pose
+  replace_on_attach: true     # re-place them whenever an end-effector is attached
+  box:
+    shape: box
+    size_m: [0.017, 0.017, 0.017]   # half sizes: 34 mm cube, fits the open three-finger hand
+    mass_kg: 0.05
+    friction: 0.8
+    at: {rigid_arm: {shoulder: 0.0, elbow: 0.0}, continuum_arm: {pitch: 0.0, yaw: 0.0, extension: 0.0}}
+  cylinder:
+    shape: cylinder
+    size_m: [0.012, 0.04]           # radius, half height: a stick of glue [P]
+    mass_kg: 0.03
+    friction: 0.8
+    at: {rigid_arm: {shoulder: 0.35, elbow: -0.35}, continuum_arm: {pitch: 0.03, yaw: 0.0, extension: 0.0}}

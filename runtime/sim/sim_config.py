@@ -1,0 +1,258 @@
+"""The simulator's configuration: `default_sim.yaml`, overridden key by key by `--sim-config`.
+
+Every imperfection the plant models has a key, a default and a source
+(documented in `default_sim.yaml`). A user file names only what it changes;
+unknown keys, wrong types and impossible values are refused with the key path,
+because a typo that silently keeps the default would make a run lie.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from runtime.errors import ConfigError
+
+DEFAULT_FILE = Path(__file__).with_name("default_sim.yaml")
+
+
+@dataclass(frozen=True, slots=True)
+class Thermal:
+    ambient_c: float
+    torque_constant_nm_a: float
+    winding_resistance_ohm: float
+    thermal_resistance_k_w: float
+    time_constant_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class MotorSim:
+    rotor_inertia_kg_m2: float
+    viscous_nm_s_rad: float
+    coulomb_nm: float
+    torque_limit_nm: float | None
+    encoder_counts_per_rev: int
+    feedback_latency_s: float
+    initial_angle_spread_rad: float
+    thermal: Thermal
+
+
+@dataclass(frozen=True, slots=True)
+class WireSim:
+    axial_stiffness_n: float
+    loss_time_s: float
+    diameter_m: float
+    pulley_width_m: float
+    wound_at_attach_m: float
+    capacity_m: float
+    relay_length_m: float
+    slack_at_attach_m: float
+    bowden_length_m: float | None
+
+    @property
+    def growth_m_per_rad(self) -> float:
+        """Radius growth per radian wound: one wire diameter per layer of width/diameter wraps."""
+        return self.diameter_m ** 2 / (2.0 * math.pi * self.pulley_width_m)
+
+
+@dataclass(frozen=True, slots=True)
+class WduSim:
+    friction_n: float
+    friction_per_tension: float
+    pulley_inertia_kg_m2: float
+
+
+@dataclass(frozen=True, slots=True)
+class FeatureSim:
+    lobes: int
+    capture_speed_rad_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class ObjectSim:
+    name: str
+    shape: str  # box (half sizes x y z) | cylinder (radius, half height)
+    size_m: tuple[float, ...]
+    mass_kg: float
+    friction: float
+    at: Mapping[str, Mapping[str, float]]  # arm module -> master -> value
+
+
+@dataclass(frozen=True, slots=True)
+class SimConfig:
+    timestep_s: float
+    integrator: str
+    cone: str
+    mount_height_m: float
+    motor: MotorSim
+    wire: WireSim
+    wdu: WduSim
+    motor_arm: FeatureSim
+    arm_ee: FeatureSim
+    coupling_timeconst_s: float
+    objects: tuple[ObjectSim, ...]
+    replace_objects_on_attach: bool
+
+    @classmethod
+    def load(cls, override: str | Path | Mapping | None = None) -> SimConfig:
+        """The defaults, with `override` (a YAML file or a mapping) merged over them key by key."""
+        raw = _read(DEFAULT_FILE)
+        if override is not None:
+            extra = override if isinstance(override, Mapping) else _read(Path(override))
+            where = "sim config" if isinstance(override, Mapping) else str(override)
+            raw = merge(raw, extra, where)
+        return _build(raw)
+
+
+def _read(path: Path) -> dict:
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the sim config: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of sim settings at the top")
+    return data
+
+
+def merge(base: Mapping, extra: Mapping, where: str, path: str = "") -> dict:
+    """`base` with `extra` laid over it; a key `base` lacks is an error (a typo, most likely).
+
+    `objects` may gain new entries (new objects to place); elsewhere the default
+    file defines every key there is.
+    """
+    out = dict(base)
+    for key, value in extra.items():
+        here = f"{path}.{key}" if path else str(key)
+        if key not in base:
+            if path == "objects" or (path.startswith("objects.") and path.count(".") == 2):
+                out[key] = value
+                continue
+            known = ", ".join(sorted(map(str, base)))
+            raise ConfigError(f"{where}: unknown key '{here}'; known here: {known}")
+        if isinstance(base[key], Mapping) and isinstance(value, Mapping):
+            out[key] = merge(base[key], value, where, here)
+        else:
+            out[key] = value
+    return out
+
+
+class _Keys:
+    """Typed reads from one mapping, every error naming its key path."""
+
+    def __init__(self, data: Any, path: str):
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"sim config: {path or 'top'} must be a mapping")
+        self.data, self.path = data, path
+
+    def _at(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def sub(self, key: str) -> _Keys:
+        return _Keys(self.data.get(key), self._at(key))
+
+    def num(self, key: str, lo: float = 0.0, hi: float = math.inf, *, open_lo: bool = False,
+            optional: bool = False) -> float | None:
+        value = self.data.get(key)
+        if value is None and optional:
+            return None
+        if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
+            raise ConfigError(f"sim config: {self._at(key)} must be a number, got {value!r}")
+        if value < lo or (open_lo and value == lo) or value > hi:
+            low = f"> {lo}" if open_lo else f">= {lo}"
+            raise ConfigError(f"sim config: {self._at(key)} = {value} must be {low} and <= {hi}")
+        return float(value)
+
+    def pos(self, key: str, hi: float = math.inf) -> float:
+        value = self.num(key, 0.0, hi, open_lo=True)
+        assert value is not None
+        return value
+
+    def nonneg(self, key: str, hi: float = math.inf) -> float:
+        value = self.num(key, 0.0, hi)
+        assert value is not None
+        return value
+
+    def integer(self, key: str, lo: int, hi: int) -> int:
+        value = self.data.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise ConfigError(f"sim config: {self._at(key)} must be an integer in [{lo}, {hi}], "
+                              f"got {value!r}")
+        return value
+
+    def choice(self, key: str, options: tuple[str, ...]) -> str:
+        value = self.data.get(key)
+        if value not in options:
+            raise ConfigError(f"sim config: {self._at(key)} must be one of {options}, "
+                              f"got {value!r}")
+        return value
+
+
+def _build(raw: dict) -> SimConfig:
+    top = _Keys(raw, "")
+    ph, mo, wi, wd, en = (top.sub(k) for k in ("physics", "motor", "wire", "wdu", "engage"))
+    th = mo.sub("thermal")
+    timestep = ph.pos("timestep_s", 0.001)  # the issue: physics at ≥ 1 kHz
+    coupling = en.pos("coupling_timeconst_s")
+    if coupling < 2.0 * timestep:
+        raise ConfigError(f"sim config: engage.coupling_timeconst_s = {coupling} must be at "
+                          f"least two physics steps ({2 * timestep} s) or the coupling rings")
+    motor = MotorSim(
+        mo.pos("rotor_inertia_kg_m2"), mo.nonneg("viscous_nm_s_rad"), mo.nonneg("coulomb_nm"),
+        mo.num("torque_limit_nm", 0.0, open_lo=True, optional=True),
+        mo.integer("encoder_counts_per_rev", 1, 2**31), mo.nonneg("feedback_latency_s", 0.1),
+        mo.nonneg("initial_angle_spread_rad"),
+        Thermal(_required(th.num("ambient_c", -50.0, 200.0)), th.pos("torque_constant_nm_a"),
+                th.nonneg("winding_resistance_ohm"), th.pos("thermal_resistance_k_w"),
+                th.pos("time_constant_s")))
+    wire = WireSim(
+        wi.pos("axial_stiffness_n"), wi.nonneg("loss_time_s"), wi.pos("diameter_m", 0.01),
+        wi.pos("pulley_width_m"), wi.nonneg("wound_at_attach_m"), wi.pos("capacity_m"),
+        wi.pos("relay_length_m"), wi.nonneg("slack_at_attach_m"),
+        wi.num("bowden_length_m", 0.0, open_lo=True, optional=True))
+    if wire.wound_at_attach_m >= wire.capacity_m:
+        raise ConfigError("sim config: wire.wound_at_attach_m must be below wire.capacity_m")
+    wdu = WduSim(wd.nonneg("friction_n"), wd.nonneg("friction_per_tension", 1.0),
+                 wd.pos("pulley_inertia_kg_m2"))
+    features = []
+    for key in ("motor_arm", "arm_ee"):
+        f = en.sub(key)
+        features.append(FeatureSim(f.integer("lobes", 1, 64), f.pos("capture_speed_rad_s")))
+    ob = top.sub("objects")
+    replace = ob.data.get("replace_on_attach", True)
+    if not isinstance(replace, bool):
+        raise ConfigError("sim config: objects.replace_on_attach must be true or false")
+    objects = tuple(_object(name, ob.sub(name)) for name in ob.data if name != "replace_on_attach"
+                    and ob.data[name] is not None)
+    integrator = ph.choice("integrator", ("euler", "implicitfast", "implicit", "RK4"))
+    return SimConfig(timestep, integrator, ph.choice("cone", ("pyramidal", "elliptic")),
+                     ph.pos("mount_height_m"),
+                     motor, wire, wdu, features[0], features[1], coupling, objects, replace)
+
+
+def _required(value: float | None) -> float:
+    assert value is not None  # only optional=True reads return None
+    return value
+
+
+def _object(name: str, o: _Keys) -> ObjectSim:
+    shape = o.choice("shape", ("box", "cylinder"))
+    size = o.data.get("size_m")
+    n = 3 if shape == "box" else 2
+    if (not isinstance(size, list) or len(size) != n
+            or not all(isinstance(v, int | float) and v > 0 for v in size)):
+        raise ConfigError(f"sim config: objects.{name}.size_m must be {n} positive numbers "
+                          f"({'half sizes' if n == 3 else 'radius, half height'})")
+    at = o.data.get("at") or {}
+    if not isinstance(at, Mapping) or not all(isinstance(v, Mapping) for v in at.values()):
+        raise ConfigError(f"sim config: objects.{name}.at must map arm module -> master -> value")
+    return ObjectSim(name, shape, tuple(float(v) for v in size), o.pos("mass_kg"),
+                     o.pos("friction"), {k: dict(v) for k, v in at.items()})
