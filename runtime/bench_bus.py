@@ -17,6 +17,7 @@ import math
 import statistics
 import time
 import uuid
+from pathlib import Path
 
 import can
 
@@ -52,10 +53,14 @@ def _summary(durations: list[float]) -> tuple[float, float]:
     return statistics.median(ordered), p99
 
 
-def run(ticks: int, warmup: int) -> dict[str, float]:
-    """Time both set-ups; the dict has the keys `dwd bench bus --json` prints."""
+def run(ticks: int, warmup: int, can_log: Path | None = None) -> dict[str, float]:
+    """Time both set-ups; the dict has the keys `dwd bench bus --json` prints.
+
+    With `can_log`, the lock-step run's frames are written there (and its
+    figure then includes the logging).
+    """
     config = MotorUnitConfig.from_params(example_params())
-    with open_bus("sim") as bus, MotorUnitDriver(bus, config) as driver:
+    with open_bus("sim", can_log=can_log) as bus, MotorUnitDriver(bus, config) as driver:
         lock_median, lock_p99 = _summary(_time_ticks(driver, ticks, warmup))
     channel = f"dwd-bench-{uuid.uuid4().hex[:8]}"
     with (
@@ -79,10 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.add_argument("--ticks", type=int, default=5000, help="timed ticks per set-up")
     parser.add_argument("--warmup", type=int, default=200, help="untimed ticks first")
+    parser.add_argument("--can-log", type=Path, metavar="FILE",
+                        help="write the lock-step run's frames (.log, .blf or .asc)")
     args = parser.parse_args(argv)
     if args.ticks < 1 or args.warmup < 0:
         parser.error("--ticks must be >= 1 and --warmup >= 0")
-    figures = run(args.ticks, args.warmup)
+    figures = run(args.ticks, args.warmup, args.can_log)
     if args.json:
         print(json.dumps(figures))
         return 0
