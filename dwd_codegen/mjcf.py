@@ -48,6 +48,7 @@ ARM_RADIUS_M = 0.008   # collision capsule radius of arm links (the YAML has no 
 EE_RADIUS_M = 0.004    # ... of end-effector links
 PAD_HALF_WIDTH_M = 0.012
 CONTYPE_ROBOT, CONAFFINITY_ROBOT = 2, 1  # robot geoms touch the world, never each other
+STOP_SOLREF = "0.002 1"  # joint stops: MuJoCo's default (0.02 s) lets a preloaded spring sink mm
 
 
 def fragment_name(spec: ModuleSpec) -> str:
@@ -142,7 +143,8 @@ def _joint(joint: Joint, master) -> ET.Element:
     lo, hi = joint_range(joint, master.lo, master.hi)
     el = ET.Element("joint", name=joint.name,
                     type="hinge" if joint.type == "revolute" else "slide",
-                    axis=_vec(joint.axis), range=f"{_num(lo)} {_num(hi)}")
+                    axis=_vec(joint.axis), range=f"{_num(lo)} {_num(hi)}",
+                    solreflimit=STOP_SOLREF)
     if joint.damping:
         el.set("damping", _num(joint.damping))
     if joint.spring is not None:

@@ -38,6 +38,9 @@ WIRE_BREAK_N = 1000.0  # paper: Vectran wire tensile strength
 ARM, EE = "arm/", "ee/"
 SPOOL_MASS_KG = 1e-3   # bodies carrying a dof need a mass; the armature carries the inertia
 CONTYPE_WORLD = 1
+# Dry friction that sticks: MuJoCo's default friction impedance (0.9) lets a slowly loaded
+# pulley creep at a fraction of its friction, which hides the paper's ±16 N hysteresis.
+DRY_FRICTION_SOLIMP = [0.9999, 0.9999, 0.001, 0.5, 2.0]
 
 
 @dataclass(frozen=True)
@@ -148,13 +151,13 @@ def _add_spool(cfg: SimConfig, radius_m: float, parent: mujoco.MjsBody, name: st
     """
     w = cfg.wire
     pos = first_site_pos + np.array([0.0, 0.0, _offset(cfg)])
-    body = parent.add_body(name=f"wdu_{name}", pos=list(pos))
+    body = parent.add_body(name=f"wdu_{name}", pos=list(pos), gravcomp=1.0)  # a wheel: no weight
     body.mass, body.inertia, body.explicitinertial = SPOOL_MASS_KG, [1e-8] * 3, True
     joint = f"wdu_{name}"
     body.add_joint(name=joint, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1],
                    armature=cfg.wdu.pulley_inertia_kg_m2 / radius_m ** 2,
-                   frictionloss=cfg.wdu.friction_n, limited=True,
-                   range=[-w.wound_at_attach_m, w.capacity_m - w.wound_at_attach_m])
+                   frictionloss=cfg.wdu.friction_n, solimp_friction=DRY_FRICTION_SOLIMP,
+                   limited=True, range=[-w.wound_at_attach_m, w.capacity_m - w.wound_at_attach_m])
     body.add_site(name=f"{joint}_site", size=[0.002, 0, 0])
     return joint
 
@@ -217,7 +220,7 @@ def compose(cfg: SimConfig, motor_unit: ModuleFiles, arm: ModuleFiles | None,
         body.mass, body.inertia, body.explicitinertial = SPOOL_MASS_KG, [1e-8] * 3, True
         body.add_joint(name=f"rotor_{name}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
                        armature=cfg.motor.rotor_inertia_kg_m2, damping=cfg.motor.viscous_nm_s_rad,
-                       frictionloss=cfg.motor.coulomb_nm)
+                       frictionloss=cfg.motor.coulomb_nm, solimp_friction=DRY_FRICTION_SOLIMP)
         spec.add_actuator(name=f"motor_{name}", trntype=mujoco.mjtTrn.mjTRN_JOINT,
                           target=f"rotor_{name}", ctrllimited=True, ctrlrange=[-limit, limit])
     slot_motor = {int(s["slot"]): s["motor"] for s in mu["slots"]}
