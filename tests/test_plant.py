@@ -281,6 +281,23 @@ def test_grasp_lift_and_release_the_box(generated, cfg):
     assert truth.objects["box"][2] < start[2]
 
 
+@pytest.mark.parametrize("arm,ee", [("rigid_arm", "parallel_gripper"),
+                                    ("rigid_arm", "multi_finger_gripper"),
+                                    ("continuum_arm", "parallel_gripper"),
+                                    ("continuum_arm", "multi_finger_gripper")])
+def test_objects_stand_in_reach_untouched(generated, cfg, arm, ee):
+    """The box waits in the open gripper at rest; the cylinder stands clear of it."""
+    plant = make(generated, cfg, arm=arm, ee=ee)
+    start = plant.ground_truth().objects
+    run(plant, [0, 0, 0, 0], 0.4)
+    truth = plant.ground_truth()
+    for name, where in start.items():
+        assert np.linalg.norm(truth.objects[name] - where) < 1e-3, name
+    grasp = plant.data.site_xpos[plant.model.site("ee/grasp").id]
+    assert np.linalg.norm(truth.objects["box"] - grasp) < 5e-3  # the stops give a little
+    assert not any(truth.held.values())
+
+
 def test_three_fingers_grasp_and_the_continuum_arm_lifts(generated, cfg):
     plant = make(generated, cfg, arm="continuum_arm", ee="multi_finger_gripper")
     plant.engage_all()

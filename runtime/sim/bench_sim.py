@@ -22,7 +22,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -47,6 +49,22 @@ def _torques(k: int, signs: np.ndarray, radius_m: float) -> np.ndarray:
     return signs * radius_m * tension
 
 
+def _median_rtf(tick: Callable[[int], object], ticks: int) -> float:
+    """Real-time factor of `tick(k)` for k in range(ticks), the median over 1 s segments.
+
+    The median keeps a moment of load from another process out of the figure.
+    """
+    segment = round(1.0 / TICK_S)
+    factors = []
+    for first in range(0, ticks, segment):
+        last = min(first + segment, ticks)
+        start = time.perf_counter()
+        for k in range(first, last):
+            tick(k)
+        factors.append((last - first) * TICK_S / (time.perf_counter() - start))
+    return round(statistics.median(factors), 2)
+
+
 def run(arm: str, ee: str, seconds: float, cfg: SimConfig, generated: Path) -> dict[str, float]:
     """Time one assembly three ways; the figures `--json` prints."""
     mu = ModuleFiles.read(generated, "motor_unit")
@@ -64,11 +82,11 @@ def run(arm: str, ee: str, seconds: float, cfg: SimConfig, generated: Path) -> d
         sim.receive(p.enable(m.can_id, unit.host_id))
     frames = [[p.operation_control(m.can_id, m.ranges, torque_nm=float(t))
                for m, t in zip(unit.motors, tq, strict=True)] for tq in torques]
-    start = time.perf_counter()
-    for tick in frames:
-        for frame in tick:
+    def simulator(k: int) -> None:
+        for frame in frames[k]:
             sim.receive(frame)
-    sim_wall = time.perf_counter() - start
+
+    sim_rtf = _median_rtf(simulator, ticks)
     if abs(sim.time_s - ticks * TICK_S) > 1e-6:
         raise RuntimeError(f"lock-step ran {sim.time_s} s, not {ticks * TICK_S} s")
 
@@ -77,23 +95,20 @@ def run(arm: str, ee: str, seconds: float, cfg: SimConfig, generated: Path) -> d
                  ignore_config=True) as bus:
         bus.unit.plant.engage_all()
         with MotorUnitDriver(bus, unit) as driver:
-            start = time.perf_counter()
-            for tq in torques:
-                driver.tick_torques(tq.tolist())
-            bus_wall = time.perf_counter() - start
+            bus_rtf = _median_rtf(lambda k: driver.tick_torques(torques[k].tolist()), ticks)
 
     alone = MujocoPlant.create(cfg, generated, ids, np.random.default_rng(0), arm=arm,
                                end_effector=ee)
     alone.engage_all()
-    start = time.perf_counter()
-    for tq in torques:
-        alone.apply_torques(tq)
+
+    def plant(k: int) -> None:
+        alone.apply_torques(torques[k])
         alone.advance(TICK_S)
-    plant_wall = time.perf_counter() - start
+
+    plant_rtf = _median_rtf(plant, ticks)
     simulated = ticks * TICK_S
-    return {"realtime_factor": round(simulated / sim_wall, 2),
-            "with_driver_realtime_factor": round(simulated / bus_wall, 2),
-            "plant_realtime_factor": round(simulated / plant_wall, 2),
+    return {"realtime_factor": sim_rtf, "with_driver_realtime_factor": bus_rtf,
+            "plant_realtime_factor": plant_rtf,
             "control_hz": round(1.0 / TICK_S), "physics_hz": round(1.0 / cfg.timestep_s),
             "simulated_s": round(simulated, 3), "dof": int(alone.model.nv)}
 

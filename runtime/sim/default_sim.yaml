@@ -58,4 +58,4 @@ objects:                      # placed where the gripper's grasp site is at the 
     size_m: [0.012, 0.04]           # radius, half height: a stick of glue [P]
     mass_kg: 0.03
     friction: 0.8
-    at: {rigid_arm: {shoulder: 0.35, elbow: -0.35}, continuum_arm: {pitch: 0.03, yaw: 0.0, extension: 0.0}}
+    at: {rigid_arm: {shoulder: 0.35, elbow: -0.35}, continuum_arm: {pitch: 0.05, yaw: 0.0, extension: 0.0}}
