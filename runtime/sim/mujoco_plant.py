@@ -25,6 +25,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -44,7 +45,12 @@ THERMAL_STEP_S = 0.01  # the winding's time constant is minutes: integrate it at
 
 @dataclass(frozen=True)
 class GroundTruth:
-    """What really happened, for the recorder and benchmarks (never for the controller)."""
+    """What really happened, for the recorder and benchmarks (never for the controller).
+
+    Joints, wound lengths and motor states are the current state; tensions, H,
+    object positions and contacts are what MuJoCo computed at the start of the
+    last physics step (at most one step, 0.5 ms by default, old).
+    """
 
     time_s: float
     joints: dict[str, float]          # every module joint by MuJoCo name ("arm/unit3_j1")
@@ -80,6 +86,7 @@ class MujocoPlant:
         self._samples: deque = deque(maxlen=256)
         self._carry_s = 0.0
         self._wall0: float | None = None
+        self._sim0 = 0.0
         self._placed = False
         self.model: mujoco.MjModel
         self.data: mujoco.MjData
@@ -109,7 +116,11 @@ class MujocoPlant:
     # ------------------------------------------------------------------ MotorPlant
 
     def motor_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Encoder angle (quantised, `feedback_latency_s` old) and velocity of every motor."""
+        """Encoder angle (quantised, `feedback_latency_s` old) and velocity of every motor.
+
+        The velocity is the true one at the same instant; the firmware adds its
+        measurement noise and the protocol its uint16 quantisation.
+        """
         due = self.data.time - self._latency_steps * self.cfg.timestep_s + 1e-12
         angle, velocity = self._samples[0][1:]
         for t, a, v in reversed(self._samples):
@@ -170,6 +181,8 @@ class MujocoPlant:
 
     def detach(self, kind: str) -> None:
         """Take off the end-effector ("end_effector") or the arm with anything on it ("arm")."""
+        if kind not in ("arm", "end_effector"):
+            raise ValueError(f"detach 'arm' or 'end_effector', not {kind!r}")
         if kind == "end_effector" and self.layout.ee is not None:
             self._recompose(self.layout.arm, None)
         elif kind == "arm" and self.layout.arm is not None:
@@ -345,7 +358,7 @@ def plant_factory(*, arm: str | None = None, end_effector: str | None = None,
     return make
 
 
-def install(channel: str = "motor_unit", **kwargs) -> None:
+def install(channel: str = "motor_unit", **kwargs: Any) -> None:
     """Make every `dwd-sim` bus on `channel` drive a MuJoCo plant (kwargs: `plant_factory`'s)."""
     register_plant(channel, plant_factory(**kwargs))
 
