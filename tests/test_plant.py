@@ -189,6 +189,31 @@ def test_same_seed_same_run_and_another_seed_differs(generated, cfg):
     assert not np.array_equal(a[0], c[0])
 
 
+def test_lock_step_bus_is_deterministic_for_a_seed(generated, cfg):
+    """Through dwd-sim's unit: the same seed and frames give the same replies, bit for bit."""
+    from runtime.motors import protocol as p
+    from runtime.motors.ranges import ranges_for
+    from runtime.sim.can_interface import SimUnit
+
+    def replies(seed):
+        out = []
+        unit = SimUnit(IDS, seed=seed, tick_s=TICK, emit=lambda _, frame: out.append(frame),
+                       plant_factory=plant_factory(arm="rigid_arm", end_effector="parallel_gripper",
+                                                   config=cfg, generated=generated))
+        for cid in IDS:
+            unit.receive(p.enable(cid, 0xFD))
+        for k in range(400):  # ATTACH: velocity commands in the winding direction
+            for cid, sign in zip(IDS, SIGN, strict=True):
+                unit.receive(p.operation_control(cid, ranges_for("RS00"), kd=0.2,
+                                                 velocity_rad_s=float(sign) * (2.0 + k * 0.01)))
+        return [(f.arbitration_id, bytes(f.data)) for f in out], unit.plant.ground_truth()
+
+    (a, truth_a), (b, truth_b), (c, _) = replies(11), replies(11), replies(12)
+    assert a == b and truth_a.joints == truth_b.joints
+    assert truth_a.engaged == truth_b.engaged
+    assert a != c
+
+
 def test_attach_and_detach_keep_what_stays(generated, cfg):
     plant = make(generated, cfg)
     plant.engage_all()
