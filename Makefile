@@ -26,6 +26,8 @@ lint: $(STAMP)
 
 bench: $(STAMP) generate
 	$(VENV)/bin/dwd bench compute
+	$(VENV)/bin/dwd bench bus
+	$(VENV)/bin/dwd bench sim
 
 clean:
 	rm -rf generated/*/ .pytest_cache

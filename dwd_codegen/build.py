@@ -25,8 +25,10 @@ from dwd_codegen.spec import ModuleSpec, MotorUnitSpec, Spec
 log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 1
+# -Bsymbolic: calls inside the library bind to its own symbols. Without it the
+# `step` that `step_feedback` calls resolves to glibc's regexp `step()` first.
 CFLAGS = ("-O3", "-shared", "-fPIC", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY",
-          "-fno-math-errno")
+          "-fno-math-errno", "-Wl,-Bsymbolic")
 _C_INT, _C_REAL, _INT_BYTES, _REAL_BYTES = "long long int", "double", 8, 8
 
 
@@ -84,6 +86,28 @@ def _abi_footer(module: str) -> str:
         f'CASADI_SYMBOL_EXPORT const char* dwd_module(void) {{ return "{module}"; }}\n')
 
 
+def _feedback_footer(n_masters: int) -> str:
+    """`step_feedback`: `step`, then q̂ and the integrator copied into next tick's inputs.
+
+    Doing the copy in C saves the runtime two numpy copies per tick; the
+    pointer arrays are the caller's own writable buffers.
+    """
+    from dwd_codegen.control import FEEDBACK, STEP_INPUTS, STEP_OUTPUTS
+
+    lines = ["\n/* dwd: step with its state fed back in place, for the runtime's tick */",
+             "CASADI_SYMBOL_EXPORT int step_feedback(const casadi_real** arg, casadi_real** res, "
+             "casadi_int* iw, casadi_real* w, int mem) {",
+             "  casadi_int i;",
+             "  int rc = step(arg, res, iw, w, mem);",
+             "  if (rc) return rc;"]
+    for out_name, in_name in FEEDBACK.items():
+        res_k, arg_k = STEP_OUTPUTS.index(out_name), STEP_INPUTS.index(in_name)
+        lines.append(f"  for (i = 0; i < {n_masters}; ++i) "
+                     f"((casadi_real*)arg[{arg_k}])[i] = res[{res_k}][i];")
+    lines += ["  return 0;", "}", ""]
+    return "\n".join(lines)
+
+
 def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
     """Build the model, write the C source and the manifest draft (no compiling yet)."""
     started = time.perf_counter()
@@ -116,7 +140,7 @@ def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
         cg.add(f)
     tmp = folder / f"{spec.name}.c"
     cg.generate(str(folder) + "/")
-    text = tmp.read_text() + _abi_footer(spec.name)
+    text = tmp.read_text() + _abi_footer(spec.name) + _feedback_footer(len(spec.masters))
     digest = hashlib.sha256(text.encode()).hexdigest()[:16]
     source = folder / f"{spec.name}-{digest}.c"
     tmp.unlink()
@@ -128,6 +152,9 @@ def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
     fragment = write_fragment(spec, folder)
     manifest["mjcf"] = fragment
     manifest["extra_files"] = [*manifest.get("extra_files", []), fragment]
+    from dwd_codegen.control import FEEDBACK
+
+    manifest["step_feedback"] = dict(FEEDBACK)
     manifest.update(library=library.name, c_source=source.name,
                     functions={f.name(): _signature(f) for f in functions},
                     params=module_params(spec, model))

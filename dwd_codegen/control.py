@@ -130,6 +130,7 @@ def tension_qp(model: WireModel) -> ca.Function:
 STEP_INPUTS = ("theta", "omega", "l0", "q_prev", "q_ref", "dq_ref", "integ", "dt",
                "kp", "kd", "ki", "i_limit", "lam", "q_lo", "q_hi", "tol", "f_min", "f_max",
                "radius", "sign", "tension_mode", "f_cmd")
+FEEDBACK = {"q_hat": "q_prev", "integ_next": "integ"}  # step_feedback copies these in C
 STEP_OUTPUTS = ("T_ref", "q_hat", "dq_hat", "f_ref", "tau_ref", "integ_next", "residual",
                 "converged", "iterations", "tau_unmet", "qp_ok")
 

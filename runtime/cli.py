@@ -65,6 +65,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from runtime.bench_bus import main as bench_bus
 
         return bench_bus(rest)
+    if args.what == "sim":
+        from runtime.sim.bench_sim import main as bench_sim
+
+        return bench_sim(rest)
     raise DwdError(f"dwd bench: unknown benchmark '{args.what}'")
 
 
@@ -87,9 +91,11 @@ def parser() -> argparse.ArgumentParser:
     m.add_argument("--out", default=str(GENERATED), help="generated folder (default: generated)")
     m.set_defaults(func=cmd_modules)
     b = sub.add_parser(
-        "bench", help="benchmarks: compute (generated step vs CasADi VM), bus (one CAN tick)"
+        "bench",
+        help="benchmarks: compute (generated step vs CasADi VM), bus (one CAN tick), "
+        "sim (simulator real-time factor)",
     )
-    b.add_argument("what", choices=("compute", "bus"))
+    b.add_argument("what", choices=("compute", "bus", "sim"))
     b.add_argument("rest", nargs=argparse.REMAINDER, help="options of that benchmark (--json, …)")
     b.set_defaults(func=cmd_bench)
     return ap

@@ -40,7 +40,8 @@ class ControlStep:
     def __init__(self, module: CompiledModule, wiring: Wiring):
         self.module = module
         self.wiring = wiring
-        self._fn = fn = module["step"]
+        # step_feedback: the generated step that also copies q̂ and the integrator back in C
+        self._fn = fn = module["step_feedback"]
         p = module.params
         control = p["control"]
         const = {
@@ -68,7 +69,6 @@ class ControlStep:
         self._mode, self._f_cmd = fn.input("tension_mode"), fn.input("f_cmd")
         self.out = StepOutputs(*fn.outputs)
         self._call = fn.call
-        self._q_hat_out, self._integ_out = self.out.q_hat, self.out.integ
         self.reset(np.array(p["calibration"]["q0"], dtype=float))
 
     @property
@@ -134,7 +134,5 @@ class ControlStep:
         self.theta[:] = theta
         self.omega[:] = omega
         self._dt[0] = dt
-        self._call()
-        self._q_prev[:] = self._q_hat_out
-        self._integ[:] = self._integ_out
+        self._call()  # also q_prev ← q̂, integ ← integ_next, inside C
         return self.out

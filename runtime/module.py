@@ -31,14 +31,15 @@ _int_p = ctypes.POINTER(ctypes.c_longlong)
 class GeneratedFunction:
     """One CasADi-generated C function with its own work memory and I/O buffers."""
 
-    def __init__(self, lib: ctypes.CDLL, name: str, signature: dict):
-        self.name = name
+    def __init__(self, lib: ctypes.CDLL, name: str, signature: dict, entry: str | None = None):
+        """Bind `name` (sizes from `<name>_work`); `entry`: another symbol, same signature."""
+        self.name = entry or name
         self.input_names = tuple(io["name"] for io in signature["inputs"])
         self.output_names = tuple(io["name"] for io in signature["outputs"])
         self.inputs = tuple(_buffer(io["shape"]) for io in signature["inputs"])
         self.outputs = tuple(_buffer(io["shape"]) for io in signature["outputs"])
         try:
-            self._fn = getattr(lib, name)
+            self._fn = getattr(lib, entry or name)
             work = getattr(lib, f"{name}_work")
         except AttributeError:
             raise StaleModuleError(
@@ -171,6 +172,9 @@ class CompiledModule:
                 name: GeneratedFunction(lib, name, sig)
                 for name, sig in manifest["functions"].items()
             }
+            if manifest.get("step_feedback"):  # step + state fed back in C (the tick's path)
+                functions["step_feedback"] = GeneratedFunction(
+                    lib, "step", manifest["functions"]["step"], entry="step_feedback")
         return cls(
             manifest["module"],
             manifest["kind"],

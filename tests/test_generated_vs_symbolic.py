@@ -65,7 +65,7 @@ def test_every_generated_function_matches_symbolic(name, loaded, specs):
     spec = specs[name]
     module = loaded[name]
     symbolic = module_functions(spec, build(spec))
-    assert {f.name() for f in symbolic} == set(module.functions)
+    assert {f.name() for f in symbolic} | {"step_feedback"} == set(module.functions)
     for f in symbolic:
         inputs = random_inputs(module, f, spec, N_SAMPLES, seed=len(f.name()))
         batch = f.map(N_SAMPLES)

@@ -61,11 +61,12 @@ def test_step_matches_the_composed_symbolic_tick(name, loaded, specs):
     sym = {f.name(): f for f in module_functions(specs[name], build(specs[name]))}
     step = control_step(loaded, name)
     fn = step.module["step"]
+    params = step.module["step_feedback"]  # what ControlStep wrote: gains, limits, wiring
     rng = np.random.default_rng(4)
     lo, hi = step.q_lo.copy(), step.q_hi.copy()
     for k in range(60):
         q = lo + (hi - lo) * rng.random(len(lo))
-        x = {n: np.array(fn.input(n), copy=True) for n in fn.input_names}
+        x = {n: np.array(params.input(n), copy=True) for n in fn.input_names}
         x["l0"] = rng.normal(0, 0.05, len(x["l0"]))
         l = step.module["H"](q)[0] + x["l0"] + rng.normal(0, 1e-4, len(x["l0"]))
         x["theta"] = -l / (x["radius"] * x["sign"])
@@ -148,3 +149,16 @@ def test_width_mode_is_refused_where_the_module_has_none(loaded):
 
     with pytest.raises(RefusedCommand, match="no width mode"):
         control_step(loaded, "multi_finger_gripper").command_width(0.02)
+
+
+def test_tick_feeds_the_estimate_and_integrator_back_in_c(loaded):
+    step = control_step(loaded, "continuum_arm")
+    step.calibrate(np.zeros(3))
+    fb = step.module["step_feedback"]
+    step.q_ref[:] = [0.1, -0.05, -0.002]
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        out = step.tick(rng.normal(0, 0.5, 3), np.zeros(3), 0.002)
+        assert np.array_equal(fb.input("q_prev"), out.q_hat)
+        assert np.array_equal(fb.input("integ"), out.integ)
+        assert np.any(out.integ != 0)
