@@ -55,27 +55,29 @@ def bench_module(name: str, generated: Path, morphologies: Path, n_calls: int,
     thetas = motor_angles(step, poses)
     omega = np.zeros(module.n_wires)
     step.reset(poses[0])
-    times = np.empty(n_calls)
-    clock = time.perf_counter_ns
-    for k in range(n_calls):
-        step.q_ref[...] = poses[max(k - 5, 0)]
-        t0 = clock()
-        step.tick(thetas[k], omega, 0.002)
-        times[k] = clock() - t0
-    converged = float(step.out.converged[0])
-
     spec = load(morphologies / f"{name}.yaml")
     symbolic = {f.name(): f for f in module_functions(spec, build(spec))}["step"]
-    fn = module["step"]
+    fn = module["step_feedback"]
     args = {n: ca.DM(np.array(fn.input(n), dtype=float)) for n in fn.input_names}
-    vm = np.empty(n_vm)
-    for k in range(n_vm):
-        args["theta"] = ca.DM(thetas[k])
-        t0 = clock()
-        result = symbolic.call(args)
-        vm[k] = clock() - t0
-        args["q_prev"] = result["q_hat"]
-        args["integ"] = result["integ_next"]
+    clock = time.perf_counter_ns
+    times, vm = np.empty(n_calls), np.empty(n_vm)
+    # interleaved rounds, so both see the same moments of a shared, noisy machine
+    rounds = 20
+    for r in range(rounds):
+        for k in range(r * n_calls // rounds, (r + 1) * n_calls // rounds):
+            step.q_ref[...] = poses[max(k - 5, 0)]
+            t0 = clock()
+            step.tick(thetas[k], omega, 0.002)
+            times[k] = clock() - t0
+        for k in range(r * n_vm // rounds, (r + 1) * n_vm // rounds):
+            args["theta"] = ca.DM(thetas[k])
+            args["q_ref"] = ca.DM(poses[max(k - 5, 0)])
+            t0 = clock()
+            result = symbolic.call(args)
+            vm[k] = clock() - t0
+            args["q_prev"] = result["q_hat"]
+            args["integ"] = result["integ_next"]
+    converged = float(step.out.converged[0])
     module.close()
     mu.close()
     med, p99, vm_med = (float(np.median(times)) / 1e3, float(np.percentile(times, 99)) / 1e3,

@@ -27,7 +27,7 @@ def estimator(model: WireModel, max_iter: int) -> ca.Function:
     """
     nq, nw = model.q.numel(), model.lengths.numel()
     h_fn = ca.Function("H_", [model.q], [model.lengths])
-    g_fn = ca.Function("G_", [model.q], [model.jacobian])
+    hg_fn = ca.Function("HG_", [model.q], [model.lengths, model.jacobian])  # one kinematics pass
     # state: q, mu, done, iterations, cost, then the constant y = l − l0, lo, hi, tol
     ns = nq + 4 + nw + 2 * nq + 1
     s = ca.SX.sym("s", ns)
@@ -35,8 +35,8 @@ def estimator(model: WireModel, max_iter: int) -> ca.Function:
     off = nq + 4
     y, lo, hi, tol = s[off:off + nw], s[off + nw:off + nw + nq], \
         s[off + nw + nq:off + nw + 2 * nq], s[ns - 1]
-    r = y - h_fn(q)
-    G = g_fn(q)
+    h_q, G = hg_fn(q)
+    r = y - h_q
     JtJ = G.T @ G
     scale = ca.trace(JtJ) / nq + 1e-30
     d = box_qp(JtJ + mu * scale * ca.SX.eye(nq), -(G.T @ r), lo - q, hi - q,
@@ -52,7 +52,7 @@ def estimator(model: WireModel, max_iter: int) -> ca.Function:
         ca.if_else(accept, q_try, q),
         ca.if_else(accept, ca.fmax(mu / 3, 1e-15), ca.fmin(mu * 8, 1e8)),
         done, iters + 1, ca.if_else(accept, cost_try, cost), s[off:])
-    iterate = ca.Function("est_iter", [s], [s_next])
+    iterate = ca.Function("est_iter", [s], [ca.cse(s_next)])
     skip = ca.Function("est_skip", [s], [s])
     switch = ca.Function.conditional("est_switch", [iterate], skip)
     S = ca.MX.sym("S", ns)
@@ -148,25 +148,43 @@ def step(model: WireModel, est: ca.Function, vel: ca.Function, fol: ca.Function,
              "q_lo": nq, "q_hi": nq, "tol": 1, "f_min": nw, "f_max": nw, "radius": 1,
              "sign": nw, "tension_mode": 1, "f_cmd": nw}
     x = {n: ca.MX.sym(n, sizes[n]) for n in STEP_INPUTS}
-    r, sign = x["radius"], x["sign"]
-    l = -r * sign * x["theta"]
-    dl = -r * sign * x["omega"]
-    q_hat, residual, iterations, converged = est(l, x["l0"], x["q_prev"], x["q_lo"], x["q_hi"],
-                                                 x["tol"])
-    g_fn = ca.Function("G_step", [model.q], [model.jacobian])
-    G = g_fn(q_hat)
-    dq_hat = vel(G, dl)
-    mode = x["tension_mode"]
-    tau_ref, integ = fol(q_hat, x["q_ref"], x["dq_ref"], dq_hat, x["integ"], x["kp"], x["kd"],
+    q_hat, residual, iterations, converged = est(
+        -x["radius"] * x["sign"] * x["theta"], x["l0"], x["q_prev"], x["q_lo"], x["q_hi"],
+        x["tol"])
+    post = _after_estimate(model, vel, fol, qp, sizes)
+    post_in = [q_hat] + [x[n] for n in POST_INPUTS[1:]]
+    T_ref, dq_hat, f_ref, tau_ref, integ, tau_unmet, qp_ok = post(*post_in)
+    outputs = [T_ref, q_hat, dq_hat, f_ref, tau_ref, integ, residual, converged, iterations,
+               tau_unmet, qp_ok]
+    return ca.Function("step", [x[n] for n in STEP_INPUTS], outputs, list(STEP_INPUTS),
+                       list(STEP_OUTPUTS))
+
+
+POST_INPUTS = ("q_hat", "omega", "q_ref", "dq_ref", "integ", "dt", "kp", "kd", "ki", "i_limit",
+               "lam", "f_min", "f_max", "radius", "sign", "tension_mode", "f_cmd")
+
+
+def _after_estimate(model: WireModel, vel: ca.Function, fol: ca.Function, qp: ca.Function,
+                    sizes: dict[str, int]) -> ca.Function:
+    """Velocity, follower, QP and motor torques as one SX function sharing one kinematics pass.
+
+    The same functions the tests check one by one, inlined and with common
+    subexpressions merged, so G(q̂), τ_gravity and τ_elastic cost one pass.
+    """
+    x = {n: ca.SX.sym(n, sizes.get(n, model.q.numel())) for n in POST_INPUTS[1:]}
+    q = model.q
+    r, sign, mode = x["radius"], x["sign"], x["tension_mode"]
+    G = model.jacobian
+    dq_hat = vel(G, -r * sign * x["omega"])
+    tau_ref, integ = fol(q, x["q_ref"], x["dq_ref"], dq_hat, x["integ"], x["kp"], x["kd"],
                          x["ki"], x["i_limit"], x["dt"], mode)
     f_qp, _, qp_ok = qp(G, tau_ref, x["lam"], x["f_min"], x["f_max"])
     f_cmd = ca.fmin(ca.fmax(x["f_cmd"], x["f_min"]), x["f_max"])
     f_ref = ca.if_else(mode, f_cmd, f_qp)
-    T_ref = sign * r * f_ref
-    outputs = [T_ref, q_hat, dq_hat, f_ref, tau_ref, integ, residual, converged, iterations,
-               tau_ref + G.T @ f_ref, ca.if_else(mode, 1, qp_ok)]
-    return ca.Function("step", [x[n] for n in STEP_INPUTS], outputs, list(STEP_INPUTS),
-                       list(STEP_OUTPUTS))
+    outputs = [sign * r * f_ref, dq_hat, f_ref, tau_ref, integ, tau_ref + G.T @ f_ref,
+               ca.if_else(mode, 1, qp_ok)]
+    return ca.Function("step_post", [q] + [x[n] for n in POST_INPUTS[1:]],
+                       [ca.cse(o) for o in outputs])
 
 
 def control_functions(model: WireModel, max_iter: int) -> list[ca.Function]:
