@@ -32,3 +32,15 @@ def specs() -> dict:
     from dwd_codegen.spec import load
 
     return {name: load(MORPHOLOGIES / f"{name}.yaml") for name in BODY_MODULES}
+
+
+@pytest.fixture(scope="session")
+def compiled(generated):
+    """Every generated module loaded once: name → CompiledModule (motor_unit included)."""
+    from runtime.module import CompiledModule
+
+    mods = {name: CompiledModule.load(generated / name)
+            for name in ("motor_unit", *BODY_MODULES)}
+    yield mods
+    for m in mods.values():
+        m.close()

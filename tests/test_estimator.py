@@ -10,13 +10,8 @@ from tests.conftest import BODY_MODULES
 
 
 @pytest.fixture(scope="module")
-def modules(generated):
-    from runtime.module import CompiledModule
-
-    mods = {name: CompiledModule.load(generated / name) for name in BODY_MODULES}
-    yield mods
-    for m in mods.values():
-        m.close()
+def modules(compiled):
+    return compiled
 
 
 def limits(module):

@@ -17,13 +17,8 @@ def random_poses(spec, n: int, seed: int) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def loaded(generated):
-    from runtime.module import CompiledModule
-
-    mods = {name: CompiledModule.load(generated / name) for name in BODY_MODULES}
-    yield mods
-    for m in mods.values():
-        m.close()
+def loaded(compiled):
+    return compiled
 
 
 def random_inputs(module, fn, spec, n: int, seed: int) -> list[dict]:

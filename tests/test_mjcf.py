@@ -20,13 +20,8 @@ N_POSES = 1000
 
 
 @pytest.fixture(scope="module")
-def loaded(generated):
-    from runtime.module import CompiledModule
-
-    mods = {name: CompiledModule.load(generated / name) for name in BODY_MODULES}
-    yield mods
-    for m in mods.values():
-        m.close()
+def loaded(compiled):
+    return compiled
 
 
 def _model(generated, name: str) -> mujoco.MjModel:

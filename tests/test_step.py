@@ -12,14 +12,8 @@ EE_SLOT = 3
 
 
 @pytest.fixture(scope="module")
-def loaded(generated):
-    from runtime.module import CompiledModule
-
-    mu = CompiledModule.load(generated / "motor_unit")
-    mods = {name: CompiledModule.load(generated / name) for name in BODY_MODULES}
-    yield mu, mods
-    for m in [mu, *mods.values()]:
-        m.close()
+def loaded(compiled):
+    return compiled["motor_unit"], compiled
 
 
 def control_step(loaded, name):
