@@ -192,6 +192,10 @@ class SimBus(can.BusABC):
             raise ValueError(f"dwd-sim clock must be one of {CLOCKS}, got {clock!r}")
         self.channel_name = str(channel)
         self.clock = clock
+        #: real-time clock only: how far simulated time trails the wall clock now, and the
+        #: wall-clock time given up so far when it fell more than 0.1 s behind
+        self.realtime_lag_s = 0.0
+        self.realtime_dropped_s = 0.0
         self.receive_own_messages = receive_own_messages
         self._lockstep = clock == "lockstep"
         self._queue: list[tuple[float, int, p.Frame]] = []  # (due, order, frame)
@@ -293,8 +297,13 @@ class SimBus(can.BusABC):
                 break
             self.unit.advance(tick_s)
             next_s += tick_s
-            if time.monotonic() - next_s > 0.1:
-                log.warning("dwd-sim real-time clock fell behind; simulated time now lags")
+            behind = time.monotonic() - next_s
+            self.realtime_lag_s = max(behind, 0.0)
+            if behind > 0.1:
+                self.realtime_dropped_s += behind
+                log.warning("dwd-sim real-time clock fell %.3f s behind the wall clock "
+                            "(%.3f s dropped so far); simulated time now lags", behind,
+                            self.realtime_dropped_s)
                 next_s = time.monotonic() + tick_s
 
     def shutdown(self) -> None:
