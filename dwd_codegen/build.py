@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import logging
 import shutil
 import subprocess
 import time
@@ -18,11 +17,13 @@ from pathlib import Path
 
 import casadi as ca
 
+from dwd_codegen.control import FEEDBACK, STEP_INPUTS, STEP_OUTPUTS
 from dwd_codegen.errors import BuildError
+from dwd_codegen.functions import module_functions
 from dwd_codegen.manifest_params import module_params, motor_unit_params
-from dwd_codegen.spec import ModuleSpec, MotorUnitSpec, Spec
-
-log = logging.getLogger(__name__)
+from dwd_codegen.mjcf import write_fragment
+from dwd_codegen.model import build
+from dwd_codegen.spec import MotorUnitSpec, Spec
 
 SCHEMA_VERSION = 1
 # -Bsymbolic: calls inside the library bind to its own symbols. Without it the
@@ -92,8 +93,6 @@ def _feedback_footer(n_masters: int) -> str:
     Doing the copy in C saves the runtime two numpy copies per tick; the
     pointer arrays are the caller's own writable buffers.
     """
-    from dwd_codegen.control import FEEDBACK, STEP_INPUTS, STEP_OUTPUTS
-
     lines = ["\n/* dwd: step with its state fed back in place, for the runtime's tick */",
              "CASADI_SYMBOL_EXPORT int step_feedback(const casadi_real** arg, casadi_real** res, "
              "casadi_int* iw, casadi_real* w, int mem) {",
@@ -123,16 +122,7 @@ def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
     if isinstance(spec, MotorUnitSpec):
         manifest["params"] = motor_unit_params(spec)
         return Pending(spec, folder, None, None, manifest, time.perf_counter() - started)
-    from dwd_codegen.actuation import check_actuation
-    from dwd_codegen.functions import module_functions
-    from dwd_codegen.model import build
-
-    model = build(spec)
-    problems = check_actuation(spec, model)
-    if problems:
-        from dwd_codegen.errors import SpecError
-
-        raise SpecError(problems)
+    model = build(spec)  # the description was validated, actuation included (cli.load_all)
     functions = module_functions(spec, model)
     cg = ca.CodeGenerator(f"{spec.name}.c", {"casadi_int": _C_INT, "casadi_real": _C_REAL,
                                              "with_header": False, "verbose": False})
@@ -147,13 +137,9 @@ def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
     source.write_text(text)
     library = folder / f"lib{spec.name}-{digest}.so"
     # MuJoCo fragment for the simulator is written here (dwd_codegen/mjcf.py)
-    from dwd_codegen.mjcf import write_fragment
-
     fragment = write_fragment(spec, folder)
     manifest["mjcf"] = fragment
-    manifest["extra_files"] = [*manifest.get("extra_files", []), fragment]
-    from dwd_codegen.control import FEEDBACK
-
+    manifest["extra_files"] = [fragment]
     manifest["step_feedback"] = dict(FEEDBACK)
     manifest.update(library=library.name, c_source=source.name,
                     functions={f.name(): _signature(f) for f in functions},
@@ -197,7 +183,3 @@ def finish(p: Pending, started: tuple[subprocess.Popen | None, float]) -> float:
 def spec_kind_order(spec: Spec) -> int:
     """Motor-unit first, so its manifest exists before the modules that use it."""
     return 0 if isinstance(spec, MotorUnitSpec) else 1
-
-
-__all__ = ["SCHEMA_VERSION", "ModuleSpec", "Pending", "compile_start", "finish",
-           "generator_sha256", "is_current", "prepare"]

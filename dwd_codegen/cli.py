@@ -85,7 +85,7 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from dwd_codegen import build as b
 
     t0 = time.perf_counter()
-    specs = sorted(load_all(_files(args.files), actuation=False), key=b.spec_kind_order)
+    specs = sorted(load_all(_files(args.files), actuation=True), key=b.spec_kind_order)
     generator = b.generator_sha256()
     out = Path(args.out)
     pending, current = [], 0
