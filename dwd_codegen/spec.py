@@ -15,6 +15,7 @@ from pathlib import Path
 
 import yaml
 
+from dwd_codegen import yaml_lines
 from dwd_codegen.errors import Problem, SpecError
 from dwd_codegen.schema import Reader
 
@@ -179,12 +180,13 @@ def load(path: str | Path) -> Spec:
     except OSError as exc:
         raise SpecError([Problem(shown, "(file)", f"cannot read: {exc.strerror}")]) from None
     try:
-        data = yaml.safe_load(raw)
+        data = yaml_lines.load(raw)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "(file)"
+        where = f"column {mark.column + 1}" if mark else "(file)"
         what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise SpecError([Problem(shown, where, f"YAML syntax error: {what}")]) from None
+        raise SpecError([Problem(shown, where, f"YAML syntax error: {what}",
+                                 mark.line + 1 if mark else None)]) from None
     top = Reader(shown, "", data)
     sha = hashlib.sha256(raw).hexdigest()
     if not isinstance(data, dict):
@@ -196,7 +198,7 @@ def load(path: str | Path) -> Spec:
     elif kind in ("arm", "end_effector"):
         spec = _module(top, kind, sha)
     else:
-        raise SpecError(top.problems)
+        raise SpecError([_located(p, data) for p in top.problems])
     typed = list(top.problems)
     from dwd_codegen.checks import check_spec  # cross-key checks, same problem list
 
@@ -207,8 +209,14 @@ def load(path: str | Path) -> Spec:
         cross = [p for p in top.problems[len(typed):]
                  if not any(p.path == b or p.path.startswith(b + ".") or
                             p.path.startswith(b + "[") for b in bad)]
-        raise SpecError(typed + cross)
+        raise SpecError([_located(p, data) for p in typed + cross])
     return spec
+
+
+def _located(problem: Problem, data: object) -> Problem:
+    """The problem with the YAML line of its key path."""
+    line = yaml_lines.line_of(data, problem.path)
+    return Problem(problem.file, problem.path, problem.message, line)
 
 
 # -- motor unit ------------------------------------------------------------------------

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -38,10 +39,22 @@ def test_the_shipped_descriptions_are_valid():
 
 
 def test_yaml_syntax_error_names_the_line(tmp_path):
-    text = (MORPHOLOGIES / "rigid_arm.yaml").read_text().replace(
-        "name: w_b", "name: [w_b", 1)
+    good = (MORPHOLOGIES / "rigid_arm.yaml").read_text()
+    edited = good.splitlines().index("  - name: w_b                    # right of both joints: "
+                                     "pulls shoulder − and elbow −") + 1
+    lines = problems_of(tmp_path, "rigid_arm", good.replace("name: w_b", "name: [w_b", 1))
+    assert len(lines) == 1 and "YAML syntax error" in lines[0]
+    line = int(re.search(r"rigid_arm\.yaml:(\d+): column \d+: ", lines[0]).group(1))
+    assert edited <= line <= edited + 2  # the parser notices at or just after the bad line
+
+
+def test_problems_name_the_line_of_their_key(tmp_path):
+    d = original("rigid_arm")
+    d["wires"][1]["path"][2]["link"] = "link3"
+    text = yaml.safe_dump(d, sort_keys=False)
     lines = problems_of(tmp_path, "rigid_arm", text)
-    assert len(lines) == 1 and "YAML syntax error" in lines[0] and ": line " in lines[0]
+    line = int(re.search(r"rigid_arm\.yaml:(\d+): wires\[1\]", lines[0]).group(1))
+    assert "link3" in text.splitlines()[line - 1]
 
 
 def test_unknown_key_suggests_the_right_one(tmp_path):
