@@ -77,6 +77,9 @@ def parser() -> argparse.ArgumentParser:
         prog="dwd",
         description="Detachable Wire Drive control stack: build modules from YAML, "
         "load them on the robot, benchmark them.",
+        epilog="typical use: `dwd check morphologies/my_arm.yaml`, then `make generate` "
+        "(= dwd generate), then `dwd modules` to see what the robot can load. "
+        "Bad input prints one line and exits with code 2.",
     )
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     g = sub.add_parser("generate", help="validate morphologies/*.yaml and build generated/")
