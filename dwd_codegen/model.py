@@ -8,6 +8,7 @@ the current frame, a slide moves along it), so MuJoCo can check every length.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -49,7 +50,9 @@ class WireModel:
     joint_names: tuple[str, ...]
 
 
+@functools.lru_cache(maxsize=32)
 def build(spec: ModuleSpec) -> WireModel:
+    """The module's model; cached, since validation and generation both need it."""
     q = ca.SX.sym("q", len(spec.masters))
     index = {m.name: i for i, m in enumerate(spec.masters)}
     frames: dict[str, tuple[ca.SX, ca.SX]] = {BASE: (ca.SX.eye(3), ca.SX.zeros(3))}

@@ -65,11 +65,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from runtime.bench_bus import main as bench_bus
 
         return bench_bus(rest)
-    if args.what == "sim":
-        from runtime.sim.bench_sim import main as bench_sim
+    from runtime.sim.bench_sim import main as bench_sim  # argparse allows only these three
 
-        return bench_sim(rest)
-    raise DwdError(f"dwd bench: unknown benchmark '{args.what}'")
+    return bench_sim(rest)
 
 
 def parser() -> argparse.ArgumentParser:

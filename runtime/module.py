@@ -88,8 +88,7 @@ class GeneratedFunction:
             )
         for buf, value in zip(self.inputs, args, strict=True):
             buf[...] = value
-        if self._fn(*self._call_args) != 0:
-            raise FloatingPointError(f"generated function {self.name} reported failure")
+        self.call()
         return self.outputs
 
     def input(self, name: str) -> np.ndarray:
