@@ -91,6 +91,7 @@ class Grader:
     def __init__(self) -> None:
         self.phases: list[Phase] = []
         self.session: Session | None = None
+        self._truth: Any = None
 
     @property
     def current(self) -> Phase | None:
@@ -100,6 +101,7 @@ class Grader:
     def __call__(self, note: Note) -> None:
         if note.kind == "phase":
             self._close(note.t_s)
+            self._truth = None
             self.phases.append(Phase.parse(note.text.removeprefix("phase: "), note.t_s))
             return
         p = self.current
@@ -120,7 +122,9 @@ class Grader:
         p, s = self.current, self.session
         if p is None or s is None or s.world is None or p.kind not in ("track", "lift"):
             return
-        truth = s.world.truth()
+        truth, self._truth = self._truth, s.world.truth()  # lock-step: read after the plant
+        if truth is None:                                  # moved on: pair it a tick later
+            return
         if p.kind == "track":
             for m in s.robot.modules:
                 if m.state is State.CONTROL and m.stepped and m.name in truth.modules:

@@ -120,6 +120,8 @@ class SessionRecorder:
         self._attached: tuple = (None, None)
         self._draw_every = max(1, round(session.loop.rate_hz / DRAW_HZ))
         self._ticks = 0
+        self._lockstep = not session.loop.realtime
+        self._truth: Any = None  # lock-step: the truth read last tick, of this tick's instant
 
     def attach_to(self, session: Session) -> None:
         session.loop.observers.append(self.observe)
@@ -180,6 +182,10 @@ class SessionRecorder:
         truth = None
         if world is not None and self._ticks % self.truth_every == 0:
             truth = world.truth()
+            if self._lockstep:  # the plant moved on inside this exchange: the truth read now
+                truth, self._truth = self._truth, truth  # is the next tick's; pair the last
+        elif self._lockstep:
+            self._truth = None
         draw = self._ticks % self._draw_every == 0
         for r in self.modules.values():
             self._module(r, fb, truth, t_s, draw)
