@@ -176,6 +176,34 @@ def integrator(model: WireModel) -> ca.Function:
                        ["integ_next", "held"])
 
 
+def motor_damping(model: WireModel) -> ca.Function:
+    """The motors' own damping in CONTROL: the RS00's MIT law t = Kd·(v_set − v) + t_ff.
+
+    v_set is the motor speed that moves the module along the plan and back onto
+    it: the wire speed L̇ = G(q̂) q̇_set/(1 + ε) of q̇_set = q̇_ref + ω/(2ζ)·e,
+    wound at l̇ = −(r·sign + g·(θ − θ0))·θ̇ (`wind`). The motor, at its own
+    rate, damps the deviation from that motion (above all the rotors ringing
+    on the elastic wires), not the motion itself. In master coordinates its
+    damping is D = Kd/r² GᵀG (/(1 + ε)), so the loop becomes
+    M ë + (2ζωM + D) ė + (ω²M + ω/(2ζ)·D) e = 0: with D = 0 the declared
+    response; however large D, its slow pole stays at about ω/(2ζ) instead of
+    creeping to ω²M/D (the correction term's purpose). In tension mode the
+    motor applies the tension alone (Kd 0).
+    """
+    nq, nw = model.q.numel(), model.lengths.numel()
+    G = ca.SX.sym("G", nw, nq)
+    dq_ref, e = ca.SX.sym("dq_ref", nq), ca.SX.sym("e", nq)
+    w, zeta = ca.SX.sym("omega_n", nq), ca.SX.sym("zeta", nq)
+    strain, wind = ca.SX.sym("strain", nw), ca.SX.sym("wind", nw)
+    kd, mode = ca.SX.sym("kd_motor"), ca.SX.sym("tension_mode")
+    dl = (G @ (dq_ref + w / (2 * zeta) * e)) / (1 + strain)
+    omega = ca.if_else(mode, ca.SX.zeros(nw), -dl / wind)
+    kd_out = ca.if_else(mode, ca.SX.zeros(nw), kd * ca.SX.ones(nw))
+    names = ["G", "dq_ref", "e", "omega_n", "zeta", "strain", "wind", "kd_motor", "tension_mode"]
+    return ca.Function("motor_damping", [G, dq_ref, e, w, zeta, strain, wind, kd, mode],
+                       [omega, kd_out], names, ["omega_ref", "kd_ref"])
+
+
 def tension_qp(model: WireModel) -> ca.Function:
     """min ‖f‖² + (τ_ref + Gᵀf)ᵀ Λ (τ_ref + Gᵀf) s.t. f_min ≤ f ≤ f_max, solved exactly."""
     nq, nw = model.q.numel(), model.lengths.numel()
@@ -197,21 +225,22 @@ def tension_qp(model: WireModel) -> ca.Function:
 STEP_INPUTS = ("theta", "omega", "l0", "theta0", "q_prev", "q_ref", "dq_ref", "integ",
                "f_applied", "f_sent", "dt", "omega_n", "zeta", "ki", "i_limit", "lam", "q_lo",
                "q_hi", "tol", "f_min", "f_max", "radius", "sign", "rotor_inertia", "compliance",
-               "l_extra", "growth", "tension_mode", "f_cmd")
+               "l_extra", "growth", "tension_mode", "f_cmd", "kd_motor")
 # step_feedback copies these outputs into next tick's inputs, in C
 # f_ref goes out at the next tick and acts until the one after: the angles a tick reads were
 # measured under the tension sent the tick before, computed two ticks back
 FEEDBACK = {"q_hat": "q_prev", "integ_next": "integ", "f_applied_next": "f_applied",
             "f_ref": "f_sent"}
 STEP_OUTPUTS = ("T_ref", "q_hat", "dq_hat", "f_ref", "tau_ref", "integ_next", "residual",
-                "converged", "iterations", "tau_unmet", "qp_ok", "integ_held", "f_applied_next")
+                "converged", "iterations", "tau_unmet", "qp_ok", "integ_held", "f_applied_next",
+                "omega_ref", "kd_ref")
 
 
 def step_sizes(nq: int, nw: int) -> dict[str, int]:
     """Length of every input of `step`: per master, per wire or one."""
     per_wire = {"theta", "omega", "l0", "theta0", "f_applied", "f_sent", "f_min", "f_max", "sign",
                 "compliance", "l_extra", "f_cmd"}
-    one = {"dt", "radius", "rotor_inertia", "growth", "tension_mode"}
+    one = {"dt", "radius", "rotor_inertia", "growth", "tension_mode", "kd_motor"}
     return {n: nw if n in per_wire else 1 if n in one else nq for n in STEP_INPUTS}
 
 
@@ -219,17 +248,18 @@ Sym = ca.SX | ca.MX
 
 
 def measured_lengths(theta: Sym, omega: Sym, theta0: Sym, radius: Sym, sign: Sym,
-                     growth: Sym) -> tuple[Sym, Sym]:
+                     growth: Sym) -> tuple[Sym, Sym, Sym]:
     """l and dl/dt from the motor angles, with the winding radius growing as wire winds on.
 
     The pulley winds x = r·φ + g·φ²/2 since calibration (φ = sign·(θ − θ0)), so
     l = −r·sign·θ − g/2·(θ − θ0)² and dl/dt = −(r·sign + g·(θ − θ0))·ω; with
-    g = 0 the paper's l = −r θ. Works on SX and MX alike.
+    g = 0 the paper's l = −r θ. Also the winding rate `wind` = −dl/dθ per wire.
+    Works on SX and MX alike.
     """
     turned = theta - theta0
     l = -radius * sign * theta - 0.5 * growth * turned * turned
-    dl = -(radius * sign + growth * turned) * omega
-    return l, dl
+    wind = radius * sign + growth * turned
+    return l, -wind * omega, wind
 
 
 def step(model: WireModel, fns: dict[str, ca.Function]) -> ca.Function:
@@ -240,38 +270,39 @@ def step(model: WireModel, fns: dict[str, ca.Function]) -> ca.Function:
     The wire strain the estimator models is `compliance` (1/EA, 0: inextensible)
     times `f_applied`, the tension acting while the angles were measured: the one
     sent at the previous tick (`f_sent`), computed the tick before that.
+    `omega_ref` and `kd_ref` complete each motor's MIT command (`motor_damping`).
     """
     nq, nw = model.q.numel(), model.lengths.numel()
     sizes = step_sizes(nq, nw)
     x = {n: ca.MX.sym(n, sizes[n]) for n in STEP_INPUTS}
-    l, dl = measured_lengths(x["theta"], x["omega"], x["theta0"], x["radius"], x["sign"],
-                             x["growth"])
+    l, dl, wind = measured_lengths(x["theta"], x["omega"], x["theta0"], x["radius"], x["sign"],
+                                   x["growth"])
     strain = x["compliance"] * x["f_applied"]
     q_hat, residual, iterations, converged = fns["estimator"](
         l, x["l0"], x["q_prev"], x["q_lo"], x["q_hi"], x["tol"], strain, x["l_extra"])
     post = _after_estimate(model, fns, sizes)
-    rest = {"dl": dl, "strain": strain}
-    T_ref, dq_hat, f_ref, tau_ref, integ, tau_unmet, qp_ok, held = post(
+    rest = {"dl": dl, "strain": strain, "wind": wind}
+    T_ref, dq_hat, f_ref, tau_ref, integ, tau_unmet, qp_ok, held, omega_ref, kd_ref = post(
         q_hat, *[rest[n] if n in rest else x[n] for n in POST_INPUTS[1:]])
     outputs = [T_ref, q_hat, dq_hat, f_ref, tau_ref, integ, residual, converged, iterations,
-               tau_unmet, qp_ok, held, x["f_sent"]]
+               tau_unmet, qp_ok, held, x["f_sent"], omega_ref, kd_ref]
     return ca.Function("step", [x[n] for n in STEP_INPUTS], outputs, list(STEP_INPUTS),
                        list(STEP_OUTPUTS))
 
 
-POST_INPUTS = ("q_hat", "dl", "strain", "q_ref", "dq_ref", "integ", "dt", "omega_n", "zeta", "ki",
-               "i_limit", "lam", "f_min", "f_max", "radius", "sign", "rotor_inertia",
-               "tension_mode", "f_cmd")
+POST_INPUTS = ("q_hat", "dl", "strain", "wind", "q_ref", "dq_ref", "integ", "dt", "omega_n",
+               "zeta", "ki", "i_limit", "lam", "f_min", "f_max", "radius", "sign",
+               "rotor_inertia", "tension_mode", "f_cmd", "kd_motor")
 
 
 def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
                     sizes: dict[str, int]) -> ca.Function:
-    """Velocity, inertia, follower, QP, integrator and torques as one SX function.
+    """Velocity, inertia, follower, QP, integrator, torques and motor damping as one SX function.
 
     The same functions the tests check one by one, inlined and with common
     subexpressions merged, so G(q̂), M(q̂), τ_gravity and τ_elastic cost one pass.
     """
-    sizes = {**sizes, "dl": sizes["theta"], "strain": sizes["theta"]}
+    sizes = {**sizes, "dl": sizes["theta"], "strain": sizes["theta"], "wind": sizes["theta"]}
     x = {n: ca.SX.sym(n, sizes[n]) for n in POST_INPUTS[1:]}
     q = model.q
     r, sign, mode = x["radius"], x["sign"], x["tension_mode"]
@@ -285,8 +316,11 @@ def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
     f_ref = ca.if_else(mode, f_cmd, f_qp)
     unmet = tau_ref + G.T @ f_ref
     integ, held = fns["integrator"](x["integ"], integ_step, tau_ref, unmet, x["i_limit"], mode)
+    omega_ref, kd_ref = fns["motor_damping"](G, x["dq_ref"], x["q_ref"] - q, x["omega_n"],
+                                             x["zeta"], x["strain"], x["wind"], x["kd_motor"],
+                                             mode)
     outputs = [sign * r * f_ref, dq_hat, f_ref, tau_ref, integ, unmet,
-               ca.if_else(mode, 1, qp_ok), held]
+               ca.if_else(mode, 1, qp_ok), held, omega_ref, kd_ref]
     return ca.Function("step_post", [q] + [x[n] for n in POST_INPUTS[1:]],
                        [ca.cse(o) for o in outputs])
 
@@ -294,5 +328,5 @@ def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
 def control_functions(model: WireModel, max_iter: int) -> list[ca.Function]:
     fns = {f.name(): f for f in (loaded_lengths(model), inertia(model),
                                  estimator(model, max_iter), velocity(model), follower(model),
-                                 tension_qp(model), integrator(model))}
+                                 tension_qp(model), integrator(model), motor_damping(model))}
     return [*fns.values(), step(model, fns)]

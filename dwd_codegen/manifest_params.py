@@ -44,6 +44,7 @@ def module_params(spec: ModuleSpec, model: WireModel) -> dict:
         "control": {"bandwidth_hz": list(c.bandwidth_hz), "damping_ratio": list(c.damping_ratio),
                     "integral_time_s": list(c.integral_time_s),
                     "min_ticks_per_cycle": c.min_ticks_per_cycle,
+                    "motor_kd_nm_s_rad": c.motor_kd_nm_s_rad,
                     "i_limit": list(c.i_limit), "lambda": list(c.lam),
                     "estimator_tol": list(c.estimator_tol(tuple(m.hi - m.lo
                                                                  for m in spec.masters))),

@@ -20,6 +20,7 @@ DEFAULT_MAX_ITER = 30
 DEFAULT_DAMPING = 1.0
 DEFAULT_TICKS_PER_CYCLE = 30.0
 MAX_BANDWIDTH_HZ = 100.0  # beyond any wire-driven module; a larger number is a unit slip
+MAX_MOTOR_KD = 5.0  # N m s/rad: the RS00's MIT Kd range (the runtime checks its motors' own)
 _OLD_GAINS = {"kp", "kd", "ki"}
 
 
@@ -37,6 +38,7 @@ class Control:
     damping_ratio: tuple[float, ...]
     integral_time_s: tuple[float | None, ...]  # None: no integral action on that master
     min_ticks_per_cycle: float            # the bandwidth never exceeds rate / this
+    motor_kd_nm_s_rad: float              # the motors' own damping about the planned wire speed
     i_limit: tuple[float, ...]
     lam: tuple[float, ...]
     est_rel_tol: float
@@ -67,7 +69,7 @@ def per_master(r: Reader, names: list[str], minimum: float = 0.0, positive: bool
 
 def read_control(r: Reader, names: list[str], kind: str) -> Control:
     allowed = {"damping_ratio", "integral_time_s", "min_ticks_per_cycle", "i_limit",
-               "estimator", "max_speed"} | _OLD_GAINS | (
+               "estimator", "max_speed", "motor_kd_nm_s_rad"} | _OLD_GAINS | (
         {"modes", "tension_levels_n", "width"} if kind == "end_effector" else set())
     r.mapping(allowed, {"bandwidth_hz", "lambda"})
     for old in sorted(_OLD_GAINS & set(r.value if isinstance(r.value, dict) else ())):
@@ -92,6 +94,9 @@ def read_control(r: Reader, names: list[str], kind: str) -> Control:
         integral_time_s=integral,
         min_ticks_per_cycle=r.get("min_ticks_per_cycle").number(minimum=2.0)
         if r.has("min_ticks_per_cycle") else DEFAULT_TICKS_PER_CYCLE,
+        motor_kd_nm_s_rad=r.get("motor_kd_nm_s_rad").number(
+            minimum=0.0, maximum=MAX_MOTOR_KD, unit="N m s/rad")
+        if r.has("motor_kd_nm_s_rad") else 0.0,
         i_limit=i_limit, lam=per_master(r.get("lambda"), names, positive=True),
         est_rel_tol=tol, est_max_iter=max_iter, wire_stretch=stretch,
         radius_growth_m_per_rad=growth, modes=modes, tension_levels_n=levels,

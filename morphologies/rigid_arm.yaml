@@ -58,14 +58,18 @@ calibration:
   settle_s: 2.0
 control:
   # Gains as a closed-loop response: τ = M(q̂)(ω²e + 2ζω ė + ∫), M the arm's inertia with
-  # the rotors. The rate caps the bandwidth at rate/min_ticks_per_cycle: with one tick of
-  # delay the rotors ringing on the elastic wires (about 19 Hz) go unstable above about
-  # rate/125 (2 Hz at 250 Hz, 4 Hz at 500 Hz, 5.5 Hz at 1 kHz; tests/test_stability.py):
-  # at 500 Hz this runs 3.3 Hz, at 1 kHz the full 4 Hz, at 50 Hz 0.33 Hz.
+  # the rotors. The rotors ring on the elastic wires at about 19 Hz and the links swing on
+  # them at 11-30 Hz; the host, one tick late, cannot damp that (with pure torque commands
+  # this arm is unstable at any bandwidth below 250 Hz), so the motors do it themselves:
+  # the RS00's MIT Kd about the planned wire speed (plus the correction ω/2ζ·e), evaluated
+  # by the motor at its own rate. Critical damping of a rotor (J/r² = 3.9 kg) on its wire
+  # (EA/0.45 m) is about 0.25 N m s/rad. With 0.4 the loop holds 4 Hz from 100 Hz to 1 kHz
+  # and 3.7 Hz at 50 Hz (runtime/stability.py's elastic model; tests/test_stability.py).
   bandwidth_hz: 4.0
-  damping_ratio: 0.9         # the elastic limit is on 2ζω: more damping, less bandwidth
+  damping_ratio: 0.9
+  motor_kd_nm_s_rad: 0.4
+  min_ticks_per_cycle: 16    # 4 Hz from 64 Hz up, 3.1 Hz at 50 Hz
   integral_time_s: 1.0       # T_i of the integral action
-  min_ticks_per_cycle: 150
   i_limit: {shoulder: 2.0, elbow: 2.0}   # N m: anti-windup bound of Ki∫e
   lambda: 1.0e7                          # weight of unmet torque against ‖f‖² in the QP
   estimator:

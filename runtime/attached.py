@@ -292,8 +292,10 @@ class AttachedModule:
     def _step(self, dt_s: float) -> None:
         out = self.control.tick(self._theta, self._omega, dt_s)  # ControlStep copies them in
         self.stepped = True
-        for i, t in enumerate(out.T_ref_nm.tolist()):
-            self.commands[i] = MotorCommand(t)
+        # the MIT command: the torque, and the motor's own damping about the planned speed
+        for i, (t, v, kd) in enumerate(zip(out.T_ref_nm.tolist(), out.omega_ref.tolist(),
+                                           out.kd_ref.tolist(), strict=True)):
+            self.commands[i] = MotorCommand(t, v, kd)
 
     def _closed_text(self) -> str:
         c = self.body.control

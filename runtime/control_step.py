@@ -43,6 +43,8 @@ class StepOutputs:
     qp_ok: np.ndarray
     integ_held: np.ndarray  # per master: 1 where the integrator held (saturation, tension mode)
     f_applied_next: np.ndarray  # the tension the next tick's angles are measured under
+    omega_ref: np.ndarray  # per wire: the motor's velocity set-point (raw rad/s, planned motion)
+    kd_ref: np.ndarray  # per wire: the motor's Kd about it (0 in tension mode)
 
 
 class ControlStep:
@@ -102,14 +104,15 @@ class ControlStep:
     def retune(self, bandwidth_hz: np.ndarray | float | None = None,
                damping_ratio: np.ndarray | float | None = None,
                integral_time_s: np.ndarray | float | None = None,
-               min_ticks_per_cycle: float | None = None) -> LoopGains:
+               min_ticks_per_cycle: float | None = None,
+               motor_kd_nm_s_rad: float | None = None) -> LoopGains:
         """Run with another response (the declared one where None); refused if unstable.
 
         For experiments (a rate study): the description's values are the defaults,
         and the stability check still refuses what would be unstable.
         """
         self._apply(loop_gains(self.body, self.gains.period_s, bandwidth_hz, damping_ratio,
-                               integral_time_s, min_ticks_per_cycle))
+                               integral_time_s, min_ticks_per_cycle, motor_kd_nm_s_rad))
         return self.gains
 
     def set_limits(self, i_limit: np.ndarray | float | None = None,

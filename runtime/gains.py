@@ -8,6 +8,12 @@ long as the rate can carry it. One tick of delay costs phase ω·dt, so the
 bandwidth is capped to `rate / min_ticks_per_cycle`: a loop at 50 Hz runs
 softer than one at 500 Hz instead of going unstable. `runtime.stability`
 checks the result.
+
+The motors add damping of their own in CONTROL (`motor_kd_nm_s_rad`, the
+RS00's MIT Kd about the planned wire speed, evaluated by the motor at its own
+rate): it damps the rotors ringing on the elastic wires where the host, a
+tick late, cannot, and in master coordinates adds `Kd/r² GᵀG` to the
+response's damping. It does not depend on the rate either.
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from runtime.errors import ConfigError, StaleModuleError
 from runtime.params import BodyParams
 from runtime.wiring import Wiring
 
+MAX_MOTOR_KD = 5.0  # N m s/rad: the smallest MIT Kd range of the RobStride models (RS00)
+
 
 @dataclass(frozen=True, slots=True)
 class LoopGains:
@@ -33,6 +41,7 @@ class LoopGains:
     ki_per_s: np.ndarray  # 1/T_i, 0: no integral action
     capped: np.ndarray  # per master: the period lowered the declared bandwidth
     min_ticks_per_cycle: float  # the cap: bandwidth ≤ rate / this
+    motor_kd_nm_s_rad: float = 0.0  # each motor's own damping about the planned wire speed
 
     @property
     def omega_n(self) -> np.ndarray:
@@ -46,7 +55,8 @@ class LoopGains:
 def loop_gains(body: BodyParams, period_s: float, bandwidth_hz: np.ndarray | None = None,
                damping_ratio: np.ndarray | None = None,
                integral_time_s: np.ndarray | None = None,
-               min_ticks_per_cycle: float | None = None) -> LoopGains:
+               min_ticks_per_cycle: float | None = None,
+               motor_kd_nm_s_rad: float | None = None) -> LoopGains:
     """The declared response (or the one given) at `period_s`, bandwidth capped by the rate."""
     if not (isinstance(period_s, int | float) and math.isfinite(period_s) and period_s > 0):
         raise ConfigError(f"control period must be a positive number of seconds, got "
@@ -62,10 +72,14 @@ def loop_gains(body: BodyParams, period_s: float, bandwidth_hz: np.ndarray | Non
     ticks = c.min_ticks_per_cycle if min_ticks_per_cycle is None else float(min_ticks_per_cycle)
     if not ticks >= 2.0:
         raise ConfigError(f"min_ticks_per_cycle must be ≥ 2 (Nyquist), got {ticks}")
+    kd = c.motor_kd_nm_s_rad if motor_kd_nm_s_rad is None else float(motor_kd_nm_s_rad)
+    if not 0.0 <= kd <= MAX_MOTOR_KD:
+        raise ConfigError(f"motor_kd_nm_s_rad must be in [0, {MAX_MOTOR_KD:g}] N m s/rad (the "
+                          f"RobStride motors' MIT Kd range), got {kd}")
     cap = 1.0 / (period_s * ticks)
     used = np.minimum(wanted, cap)
     return LoopGains(float(period_s), _frozen(wanted), _frozen(used), _frozen(zeta),
-                     _frozen(1.0 / t_i), _frozen(wanted > cap), ticks)
+                     _frozen(1.0 / t_i), _frozen(wanted > cap), ticks, kd)
 
 
 def constant_inputs(body: BodyParams, wiring: Wiring, gains: LoopGains) -> dict[str, object]:
@@ -94,6 +108,7 @@ def constant_inputs(body: BodyParams, wiring: Wiring, gains: LoopGains) -> dict[
             nw, 1.0 / stretch.axial_stiffness_n),
         "l_extra": np.zeros(nw) if stretch is None else np.full(nw, stretch.extra_length_m),
         "growth": c.radius_growth_m_per_rad,
+        "kd_motor": gains.motor_kd_nm_s_rad,
     }
 
 

@@ -71,6 +71,7 @@ class ControlParams:
     damping_ratio: np.ndarray
     integral_time_s: np.ndarray  # per master, inf: no integral action
     min_ticks_per_cycle: float  # the bandwidth never exceeds rate / this
+    motor_kd_nm_s_rad: float  # CONTROL: each motor's MIT Kd about the planned wire speed
     i_limit: np.ndarray
     lam: np.ndarray
     estimator_tol: np.ndarray  # per master, rad or m
@@ -167,7 +168,8 @@ def _control(k: _Read, nq: int, masters: tuple[MasterParams, ...]) -> ControlPar
     t_i.flags.writeable = False
     return ControlParams(
         k.arr("bandwidth_hz", nq, lo=1e-9), k.arr("damping_ratio", nq, lo=1e-9), t_i,
-        k.num("min_ticks_per_cycle", 2.0), k.arr("i_limit", nq, lo=0.0),
+        k.num("min_ticks_per_cycle", 2.0), k.num("motor_kd_nm_s_rad", 0.0),
+        k.arr("i_limit", nq, lo=0.0),
         k.arr("lambda", nq, lo=0.0), k.arr("estimator_tol", nq),
         k.int("estimator_max_iter", 1, 1_000_000),
         None if s is None else WireStretchParams(s.num("axial_stiffness_n", 1e-9),

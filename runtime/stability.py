@@ -3,15 +3,18 @@
 The loop is the one the runtime runs, linearised about rest at poses over the
 module's range (the centre, the calibration pose, every corner): the generated
 `step` itself by central differences (estimator, velocity, inertia-scaled PID,
-tension QP with the limits active there, integrator), a rigid-wire plant with
-the generated inertia M(q) (links and rotors) and the stiffness of gravity,
-springs and the wire tensions, the joints' damping, a zero-order hold, and one tick of delay: the
-torque computed from tick k's reply goes out at tick k+1. The loop is stable
-when every eigenvalue of the closed-loop map lies inside the unit circle.
+tension QP with the limits active there, integrator, the motors' own damping),
+a plant with the generated link inertia, the rotors, the stiffness of
+gravity, springs and the wire tensions and the joints' damping
+(`runtime.loop_plants`), a zero-order hold, and one tick of delay: the torque
+computed from tick k's reply goes out at tick k+1. The loop is stable when
+every eigenvalue of the closed-loop map lies inside the unit circle.
 
-The model is rigid: the wires' own elasticity (EA, and the rotors ringing on
-it) is not in it. `evaluate` is any evaluator of the module's functions by
-name: the generated library here, CasADi's on the build machine
+Where the description gives its wires' EA (`control.estimator.wire_stretch`)
+the plant's wires are springs and its rotors ring on them, the mode that
+limits a wire drive's bandwidth; otherwise the wires are stiff and the rotors
+ride in M(q). `evaluate` is any evaluator of the module's functions by name:
+the generated library here, CasADi's on the build machine
 (`python -m dwd_codegen check --rate HZ`).
 """
 
@@ -25,6 +28,7 @@ import numpy as np
 
 from runtime.errors import RefusedCommand
 from runtime.gains import LoopGains, constant_inputs, loop_gains
+from runtime.loop_plants import RestPoint, elastic_plant, rigid_plant
 from runtime.module import CompiledModule
 from runtime.params import BodyParams
 from runtime.wiring import Wiring
@@ -36,6 +40,7 @@ INSET = 0.05  # corner poses sit this fraction of the range inside the limits
 # A pose where the tension limits leave more than this share of the rest torque unmet is
 # not a rest pose (the step's integrator holds there too: SAT_FRACTION in dwd_codegen/control)
 UNMET_AT_REST = 0.05
+KD_CANDIDATES = (0.1, 0.2, 0.4, 0.8, 1.6, 3.2)  # N m s/rad a refusal tries (RS00: ≤ 5)
 
 
 @dataclass(frozen=True)
@@ -98,9 +103,10 @@ def refusal(evaluate: Evaluate, name: str, body: BodyParams, wiring: Wiring, gai
     def stable(g: LoopGains) -> bool:
         return closed_loop(evaluate, name, body, wiring, g).stable
 
-    def at(period_s: float, bandwidth: np.ndarray) -> LoopGains:
+    def at(period_s: float, bandwidth: np.ndarray, kd: float | None = None) -> LoopGains:
         return loop_gains(body, period_s, bandwidth, gains.zeta, _t_i(gains),
-                          gains.min_ticks_per_cycle)
+                          gains.min_ticks_per_cycle,
+                          gains.motor_kd_nm_s_rad if kd is None else kd)
 
     rate = next((r for r in _rates_above(gains.rate_hz) if stable(at(1.0 / r, gains.wanted_hz))),
                 None)
@@ -118,9 +124,15 @@ def refusal(evaluate: Evaluate, name: str, body: BodyParams, wiring: Wiring, gai
         bw = ", ".join(f"{_round_down(v):g}" for v in 0.9 * lo * gains.bandwidth_hz)
         options.append(f"lower the bandwidth to ≤ [{bw}] Hz (now "
                        f"[{', '.join(f'{v:.3g}' for v in gains.bandwidth_hz)}] Hz)")
+    if body.control.wire_stretch is not None:  # the rotors ring on the wires: damp them
+        kd = next((k for k in KD_CANDIDATES if k > gains.motor_kd_nm_s_rad
+                   and stable(at(gains.period_s, gains.bandwidth_hz, k))), None)
+        if kd is not None:
+            options.append(f"raise the motors' own damping motor_kd_nm_s_rad to {kd:g} "
+                           f"N m s/rad (now {gains.motor_kd_nm_s_rad:g})")
     if not options:
-        return (f"{head}; no rate up to {MAX_RATE_HZ:g} Hz and no lower bandwidth makes it "
-                "stable: check damping_ratio and integral_time_s")
+        return (f"{head}; no rate up to {MAX_RATE_HZ:g} Hz, no lower bandwidth and no "
+                "motor_kd_nm_s_rad makes it stable: check damping_ratio and integral_time_s")
     return f"{head}; " + " or ".join(options)
 
 
@@ -156,10 +168,12 @@ def rest_poses(body: BodyParams) -> list[np.ndarray]:
 
 def loop_matrix(evaluate: Evaluate, body: BodyParams, wiring: Wiring, gains: LoopGains,
                 q: np.ndarray) -> np.ndarray | None:
-    """The closed loop's map z_k → z_{k+1} about rest at q, z = [δq, δq̇, δ∫, δT_k, δT_{k−1}].
+    """The closed loop's map z_k → z_{k+1} about rest at q, z = [δx, δ∫, δT_k, δv_k, δT_{k−1}].
 
-    None where the module cannot rest at q (the tension limits leave its rest
-    torque unmet): there the loop is saturated, not linear.
+    δx is the plant's state (`runtime.loop_plants`): elastic wires where the
+    description gives their EA (`control.estimator.wire_stretch`), stiff ones
+    otherwise. None where the module cannot rest at q (the tension limits leave
+    its rest torque unmet): there the loop is saturated, not linear.
 
     T_k is the motor torque applied over [t_k, t_{k+1}): computed at tick k−1.
     The angles sampled at t_k were measured under T_{k−1}: it stretches the wires
@@ -183,55 +197,47 @@ def loop_matrix(evaluate: Evaluate, body: BodyParams, wiring: Wiring, gains: Loo
     if np.any(np.abs(unmet) > UNMET_AT_REST * np.abs(tau) + 1e-9):
         return None
 
-    def d_step(key: str, delta: float) -> tuple[np.ndarray, np.ndarray]:
-        """∂T_ref/∂x[key] and ∂integ_next/∂x[key], by central differences."""
+    def d_step(key: str, delta: float) -> list[np.ndarray]:
+        """∂T_ref, ∂omega_ref and ∂integ_next by x[key], by central differences."""
         base = np.array(x[key], dtype=float)
-        dT, dI = np.zeros((nw, base.size)), np.zeros((nq, base.size))
+        d = [np.zeros((nw, base.size)), np.zeros((nw, base.size)), np.zeros((nq, base.size))]
         for j in range(base.size):
             outs = []
             for sgn_j in (1.0, -1.0):
                 pert = base.copy()
                 pert[j] += sgn_j * delta
                 out = evaluate("step", {**x, key: pert})
-                outs.append((_vec(out["T_ref"]), _vec(out["integ_next"])))
-            dT[:, j] = (outs[0][0] - outs[1][0]) / (2 * delta)
-            dI[:, j] = (outs[0][1] - outs[1][1]) / (2 * delta)
-        return dT, dI
+                outs.append([_vec(out[n]) for n in ("T_ref", "omega_ref", "integ_next")])
+            for k in range(3):
+                d[k][:, j] = (outs[0][k] - outs[1][k]) / (2 * delta)
+        return d
 
-    T_th, I_th = d_step("theta", 1e-4)
-    T_om, I_om = d_step("omega", 1e-3)
-    T_in, I_in = d_step("integ", 1e-3)
-    T_fa, I_fa = d_step("f_applied", 1e-2)
-    M = _mat(evaluate("inertia", {"q": q, "rotor_inertia": const["rotor_inertia"],
-                                  "radius": r})["M"], nq)
-    G = _mat(evaluate("G", {"q": q})["G"], nq)
-    K = _stiffness(evaluate, q, f, body)
-    D = _mat(evaluate("damping", {"q": q})["D"], nq)
-    h = _vec(evaluate("H", {"q": q})["l"])
-    m_inv = np.linalg.inv(M)
-    a = np.zeros((2 * nq, 2 * nq))
-    a[:nq, nq:] = np.eye(nq)
-    a[nq:, :nq] = -m_inv @ K
-    a[nq:, nq:] = -m_inv @ D
-    b = np.vstack([np.zeros((nq, nw)), -m_inv @ G.T @ np.diag(motor)])
-    ad, bd = zoh(a, b, gains.period_s)
-    # what the motors report: θ from the stretched wire, ω from the joint velocity
-    # l = (H + extra)/(1 + c·f) − extra: ∂l/∂q = G/(1 + c·f), ∂l/∂f = −c·(H + extra)/(1 + c·f)²
-    c_th = np.hstack([-np.diag(motor / (1 + comp * f)) @ G, np.zeros((nw, nq))])
-    d_th = np.diag(motor * comp * (h + extra) / (1 + comp * f) ** 2 * motor)  # per δT_{k−1}
-    c_om = np.hstack([np.zeros((nw, nq)), -np.diag(motor) @ G])
-    n = 2 * nq
-    size = n + nq + 2 * nw
-    z = np.zeros((size, size))
-    iu, ip = slice(n + nq, n + nq + nw), slice(n + nq + nw, size)
-    z[:n, :n], z[:n, iu] = ad, bd
-    z[n:n + nq, :n] = I_th @ c_th + I_om @ c_om
-    z[n:n + nq, n:n + nq] = I_in
-    z[n:n + nq, ip] = I_th @ d_th + I_fa @ np.diag(motor)
-    z[iu, :n] = T_th @ c_th + T_om @ c_om
-    z[iu, n:n + nq] = T_in
-    z[iu, ip] = T_th @ d_th + T_fa @ np.diag(motor)
-    z[ip, iu] = np.eye(nw)
+    by_theta, by_omega = d_step("theta", 1e-4), d_step("omega", 1e-3)
+    by_integ, by_f = d_step("integ", 1e-3), d_step("f_applied", 1e-2)
+    kd = _vec(rest["kd_ref"])
+    point = RestPoint(
+        q, f, _mat(evaluate("G", {"q": q})["G"], nq), _vec(evaluate("H", {"q": q})["l"]),
+        _stiffness(evaluate, q, f, body), _mat(evaluate("damping", {"q": q})["D"], nq), r, sgn,
+        float(const["rotor_inertia"]), comp, extra, kd)
+    m_links = _mat(evaluate("inertia", {"q": q, "rotor_inertia": 0.0, "radius": r})["M"], nq)
+    stretch = body.control.wire_stretch
+    if stretch is None:
+        ad, bd, c_th, c_om, d_th = rigid_plant(point, m_links, gains.period_s)
+    else:
+        ad, bd, c_th, c_om, d_th = elastic_plant(point, m_links, gains.period_s,
+                                                 stretch.axial_stiffness_n)
+    # z = [δx, δ∫, δT_k, δv_k, δT_{k−1}]: the motor applies T_k + Kd·v_k (its damping about
+    # the set-point v_k is in the plant); the angles of tick k were measured under T_{k−1}
+    n = len(ad)
+    ii, it = slice(n, n + nq), slice(n + nq, n + nq + nw)
+    iv, ip = slice(n + nq + nw, n + nq + 2 * nw), slice(n + nq + 2 * nw, n + nq + 3 * nw)
+    z = np.zeros((n + nq + 3 * nw,) * 2)
+    z[:n, :n], z[:n, it], z[:n, iv] = ad, bd, bd @ np.diag(kd)
+    for rows, k in ((it, 0), (iv, 1), (ii, 2)):
+        z[rows, :n] = by_theta[k] @ c_th + by_omega[k] @ c_om
+        z[rows, ii] = by_integ[k]
+        z[rows, ip] = by_theta[k] @ d_th + by_f[k] @ np.diag(motor)
+    z[ip, it] = np.eye(nw)
     return z
 
 
@@ -251,29 +257,6 @@ def _stiffness(evaluate: Evaluate, q: np.ndarray, f: np.ndarray, body: BodyParam
         dq[j] = 1e-6 * span[j]
         k[:, j] = (torque(q + dq) - torque(q - dq)) / (2 * dq[j])
     return k
-
-
-def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact discretisation of ẋ = a x + b u with u held over dt."""
-    n, m = b.shape
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n], aug[:n, n:] = a, b
-    e = expm(aug * dt)
-    return e[:n, :n], e[:n, n:]
-
-
-def expm(a: np.ndarray) -> np.ndarray:
-    """Matrix exponential by scaling and squaring a degree-16 Taylor series (small matrices)."""
-    norm = float(np.max(np.sum(np.abs(a), axis=1))) if a.size else 0.0
-    squarings = max(0, int(np.ceil(np.log2(norm / 0.25))) if norm > 0.25 else 0)
-    x = a / 2.0 ** squarings
-    out, term = np.eye(len(a)), np.eye(len(a))
-    for k in range(1, 17):
-        term = term @ x / k
-        out = out + term
-    for _ in range(squarings):
-        out = out @ out
-    return out
 
 
 def generated_evaluator(module: CompiledModule) -> Evaluate:

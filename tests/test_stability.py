@@ -107,29 +107,37 @@ def reference_loop(fns, generated, module, wiring, control, q, elastic=None):
     def d(out, wrt):
         return np.array(jac[f"jac_{out}_{wrt}"])
 
+    kd = np.array(rest["kd_ref"]).ravel()  # the motors' own damping about their set-points
     plant = rigid_plant if elastic is None else elastic_plant
-    Ad, Bd, C_th, C_om, D_th = plant(fns, generated, module, wiring, x, q, f, elastic)
+    Ad, Bd, C_th, C_om, D_th = plant(fns, generated, module, wiring, x, q, f, elastic, kd)
     n = Ad.shape[0]
     rows = []
-    for out in ("T_ref", "integ_next"):  # the angles of tick k were measured under T_{k−1}
+    for out in ("T_ref", "omega_ref", "integ_next"):  # angles of tick k: measured under T_{k−1}
         rows.append((d(out, "theta") @ C_th + d(out, "omega") @ C_om, d(out, "integ"),
                      d(out, "f_sent") @ np.diag(motor),
                      d(out, "theta") @ D_th + d(out, "f_applied") @ np.diag(motor)))
-    Z = np.zeros((n + nq + 2 * nw, n + nq + 2 * nw))
-    iI, iu, ip = slice(n, n + nq), slice(n + nq, n + nq + nw), slice(n + nq + nw, None)
-    Z[:n, :n], Z[:n, iu] = Ad, Bd
-    (Tx, Ti, Tf, Tp), (Ix, Ii, If, Ip) = rows
+    # z = [x, ∫, T_k, v_k, T_{k−1}]: the motor applies T_k + Kd·v_k over the tick
+    Z = np.zeros((n + nq + 3 * nw, n + nq + 3 * nw))
+    iI, iu = slice(n, n + nq), slice(n + nq, n + nq + nw)
+    iv, ip = slice(n + nq + nw, n + nq + 2 * nw), slice(n + nq + 2 * nw, None)
+    Z[:n, :n], Z[:n, iu], Z[:n, iv] = Ad, Bd, Bd @ np.diag(kd)
+    (Tx, Ti, Tf, Tp), (Vx, Vi, Vf, Vp), (Ix, Ii, If, Ip) = rows
     dead = x["i_limit"] == 0  # clamped to ±0: always zero (AD's derivative of the tie is 1)
     for m in (Ix, Ii, If, Ip):
         m[dead] = 0.0
     Z[iI, :n], Z[iI, iI], Z[iI, iu], Z[iI, ip] = Ix, Ii, If, Ip
     Z[iu, :n], Z[iu, iI], Z[iu, iu], Z[iu, ip] = Tx, Ti, Tf, Tp
+    Z[iv, :n], Z[iv, iI], Z[iv, iu], Z[iv, ip] = Vx, Vi, Vf, Vp
     Z[ip, iu] = np.eye(nw)
     return Z
 
 
-def rigid_plant(fns, generated, module, wiring, x, q, f, _):
-    """x = [q, q̇]; the rotors ride in M(q); θ from the (modelled) stretched wire."""
+def rigid_plant(fns, generated, module, wiring, x, q, f, _, kd):
+    """x = [q, q̇]; the rotors ride in M(q); θ from the (modelled) stretched wire.
+
+    A motor's damping −Kd·θ̇ with θ̇ = −G q̇/((1 + ε)·sign·r) pulls its wire with
+    Kd·G q̇/((1 + ε) r²): on the joints −Gᵀ of that.
+    """
     nq, nw = len(q), module.n_wires
     motor = 1.0 / (wiring.sign * wiring.radius_m)
     M_links, D = mujoco_plant(generated, module, q)
@@ -137,23 +145,25 @@ def rigid_plant(fns, generated, module, wiring, x, q, f, _):
     M = M_links + wiring.rotor_inertia_kg_m2 / wiring.radius_m ** 2 * G.T @ G
     K = np.array(fns["stiffness"](q, f))
     h = np.array(fns["H"](q)).ravel()
+    strain = x["compliance"] * f
+    D = D + G.T @ np.diag(kd / (1 + strain)) @ G / wiring.radius_m ** 2
     Minv = np.linalg.inv(M)
     A = np.block([[np.zeros((nq, nq)), np.eye(nq)], [-Minv @ K, -Minv @ D]])
     B = np.vstack([np.zeros((nq, nw)), -Minv @ G.T @ np.diag(motor)])
     Ad, Bd = discretise(A, B, x["dt"][0])
-    strain = x["compliance"] * f
     C_th = np.hstack([-np.diag(motor / (1 + strain)) @ G, np.zeros((nw, nq))])
     D_th = np.diag(motor * x["compliance"] * (h + x["l_extra"]) / (1 + strain) ** 2 * motor)
     C_om = np.hstack([np.zeros((nw, nq)), -np.diag(motor) @ G])
     return Ad, Bd, C_th, C_om, D_th
 
 
-def elastic_plant(fns, generated, module, wiring, x, q, f, elastic):
+def elastic_plant(fns, generated, module, wiring, x, q, f, elastic, kd):
     """x = [q, q̇, y, ẏ]: links on wire springs EA/(extra + H), each wire wound by a rotor.
 
     y is the wire the motor paid out (−r·sign·θ); the wire pulls with
     k (H(q) − y) + c (G q̇ − ẏ) on the link (−Gᵀ·) and on the rotor, which the
-    motor torque drives: m_r ÿ = f_wire − T/(sign·r) − b ẏ.
+    motor torque drives: m_r ÿ = f_wire − T/(sign·r) − b ẏ, b the gearbox's drag
+    and the motor's own Kd over r².
     """
     ea, loss_s, viscous = elastic
     nq, nw = len(q), module.n_wires
@@ -180,7 +190,7 @@ def elastic_plant(fns, generated, module, wiring, x, q, f, elastic):
     A[iv, iv] -= Minv @ D
     A[iy, iyd] = np.eye(nw)
     A[iyd] = wire / m_r
-    A[iyd, iyd] -= np.eye(nw) * viscous / r ** 2 / m_r
+    A[iyd, iyd] -= np.diag((viscous + kd) / r ** 2 / m_r)
     B[iyd] = -np.diag(motor) / m_r
     Ad, Bd = discretise(A, B, x["dt"][0])
     C_th, C_om = np.zeros((nw, n)), np.zeros((nw, n))
@@ -200,9 +210,16 @@ def rest_poses(module, n=6, seed=0):
     return [(lo + hi) / 2, *(lo + (hi - lo) * inner)]
 
 
+def as_checked(module):
+    """The runtime's plant: the description's EA with no wire loss or gear drag, or stiff."""
+    stretch = module.body.control.wire_stretch
+    return None if stretch is None else (stretch.axial_stiffness_n, 0.0, 0.0)
+
+
 @pytest.mark.parametrize("name", BODY_MODULES)
 def test_every_module_is_stable_from_50_hz_to_1_khz(name, compiled, generated, symbolic):
-    """|z| < 1 at every rate and rest pose; the runtime's own check agrees to 1e-6."""
+    """|z| < 1 at every rate and rest pose; the runtime's own check agrees to 1e-6
+    (elastic wires where the description gives their EA, stiff ones otherwise)."""
     from runtime.control_step import ControlStep
     from runtime.stability import generated_evaluator, loop_matrix
 
@@ -213,7 +230,8 @@ def test_every_module_is_stable_from_50_hz_to_1_khz(name, compiled, generated, s
         control = ControlStep(module, wiring, period_s=1.0 / rate)  # refuses if unstable
         checked = 0
         for q in rest_poses(module):
-            Z = reference_loop(symbolic[name], generated, module, wiring, control, q)
+            Z = reference_loop(symbolic[name], generated, module, wiring, control, q,
+                               as_checked(module))
             if Z is None:
                 continue
             checked += 1
@@ -224,23 +242,19 @@ def test_every_module_is_stable_from_50_hz_to_1_khz(name, compiled, generated, s
             assert rho_ours == pytest.approx(rho, abs=1e-6), (name, rate, q)
         assert checked >= 3, (name, rate)
         assert control.stability.stable and control.stability.poses >= 3
-        print(f"{name} at {rate} Hz (bandwidth {control.gains.bandwidth_hz[0]:.3g} Hz): "
-              f"|z| ≤ {control.stability.spectral_radius:.4f}")
+        print(f"{name} at {rate} Hz (bandwidth {control.gains.bandwidth_hz[0]:.3g} Hz, motor "
+              f"Kd {control.gains.motor_kd_nm_s_rad:g}): |z| ≤ "
+              f"{control.stability.spectral_radius:.4f}")
 
 
-ELASTIC_RATES = (250, 500, 1000)
 STRETCHY = tuple(n for n in BODY_MODULES if _declares_stretch(n))
 
 
 @pytest.mark.parametrize("name", STRETCHY)
-def test_shipped_gains_hold_on_elastic_wires_from_250_hz(name, compiled, generated, symbolic):
-    """Wires as springs (the description's EA; the simulator's wire loss and gear drag),
-    rotors on them: the rigid check's blind spot. Stable from 250 Hz at the capped gains.
-
-    Below that the rotor-wire mode (about 19 Hz on the rigid arm) is not stable in
-    this linear model at any bandwidth; there only friction, which it leaves out,
-    keeps the loop bounded (README: the control step).
-    """
+def test_shipped_gains_hold_with_the_simulators_wire_loss_and_gear_drag(name, compiled,
+                                                                       generated, symbolic):
+    """The simulator's wires lose energy and its gears drag, which the runtime's check
+    leaves out (it cannot know them): the loop it accepted stays stable with them too."""
     from dwd_sim.sim_config import SimConfig
     from runtime.control_step import ControlStep
 
@@ -249,15 +263,40 @@ def test_shipped_gains_hold_on_elastic_wires_from_250_hz(name, compiled, generat
     wiring = wiring_of(compiled, name)
     ea = module.body.control.wire_stretch.axial_stiffness_n
     elastic = (ea, sim.wire.loss_time_s, sim.motor.viscous_nm_s_rad)
-    for rate in (50, 100, *ELASTIC_RATES):
+    for rate in RATES:
         control = ControlStep(module, wiring, period_s=1.0 / rate)
         radii = [np.max(np.abs(np.linalg.eigvals(Z))) for Z in (
             reference_loop(symbolic[name], generated, module, wiring, control, q, elastic)
             for q in rest_poses(module)) if Z is not None]
-        print(f"{name} on elastic wires at {rate} Hz (bandwidth "
-              f"{control.gains.bandwidth_hz[0]:.3g} Hz): |z| ≤ {max(radii):.6f}")
-        if rate in ELASTIC_RATES:
-            assert len(radii) >= 3 and max(radii) < 1.0, (name, rate, max(radii))
+        print(f"{name} on lossy elastic wires at {rate} Hz: |z| ≤ {max(radii):.6f}")
+        assert len(radii) >= 3 and max(radii) < 1.0, (name, rate, max(radii))
+
+
+def test_pure_torque_commands_leave_the_rotors_ringing_on_the_wires(compiled, generated,
+                                                                   symbolic):
+    """The rigid arm without the motors' damping (Kd 0: torque only, as before): the
+    stiff-wire model calls its 4 Hz stable at 500 Hz, the elastic one (and the runtime's
+    check) refuses it; the declared Kd makes the same response stable."""
+    from runtime.control_step import ControlStep
+    from runtime.errors import RefusedCommand
+
+    module = compiled["rigid_arm"]
+    wiring = wiring_of(compiled, "rigid_arm")
+    control = ControlStep(module, wiring, period_s=1 / 500)
+    assert control.gains.motor_kd_nm_s_rad > 0 and control.gains.bandwidth_hz[0] == 4.0
+    kd = control.step.input("kd_motor")
+    kd[...] = 0.0  # torque only, for the reference models (the runtime's check refuses it)
+    poses = [q for q in rest_poses(module)]
+    stiff = [reference_loop(symbolic["rigid_arm"], generated, module, wiring, control, q)
+             for q in poses]
+    elastic = [reference_loop(symbolic["rigid_arm"], generated, module, wiring, control, q,
+                              as_checked(module)) for q in poses]
+    rho = [max(np.max(np.abs(np.linalg.eigvals(Z))) for Z in zs if Z is not None)
+           for zs in (stiff, elastic)]
+    assert rho[0] < 1.0 < rho[1], rho
+    with pytest.raises(RefusedCommand, match="motor_kd_nm_s_rad"):
+        control.retune(motor_kd_nm_s_rad=0.0)
+    assert control.gains.motor_kd_nm_s_rad > 0  # refused: unchanged
 
 
 def test_slow_rates_cap_the_bandwidth_and_fast_ones_do_not(compiled):
@@ -271,7 +310,7 @@ def test_slow_rates_cap_the_bandwidth_and_fast_ones_do_not(compiled):
 
 
 def test_a_rate_too_slow_for_the_gains_is_refused_with_rates_that_work(compiled):
-    """Without a sensible cap (2 ticks per cycle) 8 Hz at 50 Hz is unstable: refused, one line,
+    """Without a sensible cap (2 ticks per cycle) 5 Hz at 50 Hz is unstable: refused, one line,
     naming a rate and a bandwidth that the same check then accepts."""
     from runtime.control_step import ControlStep
     from runtime.errors import RefusedCommand
@@ -281,7 +320,7 @@ def test_a_rate_too_slow_for_the_gains_is_refused_with_rates_that_work(compiled)
     module = compiled["rigid_arm"]
     wiring = wiring_of(compiled, "rigid_arm")
     control = dataclasses.replace(module.body.control, min_ticks_per_cycle=2.0,
-                                  bandwidth_hz=np.full(2, 8.0))
+                                  bandwidth_hz=np.full(2, 5.0))
     body = dataclasses.replace(module.body, control=control)
     loose = dataclasses.replace(module, body=body)  # shares the library: never closed here
     with pytest.raises(RefusedCommand) as refused:
@@ -300,7 +339,7 @@ def test_a_rate_too_slow_for_the_gains_is_refused_with_rates_that_work(compiled)
 
 
 def test_expm_matches_scipy():
-    from runtime.stability import expm
+    from runtime.loop_plants import expm
 
     rng = np.random.default_rng(3)
     for scale in (1e-3, 0.1, 1.0, 30.0):
@@ -316,7 +355,7 @@ def test_dwd_check_rate_refuses_with_one_line_naming_the_file(tmp_path, capsys):
     (tmp_path / "motor_unit.yaml").write_text((MORPHOLOGIES / "motor_unit.yaml").read_text())
     text = (MORPHOLOGIES / "rigid_arm.yaml").read_text()
     text, n_ticks = re.subn(r"min_ticks_per_cycle: [\d.]+", "min_ticks_per_cycle: 2", text)
-    text, n_bw = re.subn(r"bandwidth_hz: [\d.]+", "bandwidth_hz: 8.0", text)
+    text, n_bw = re.subn(r"bandwidth_hz: [\d.]+", "bandwidth_hz: 5.0", text)
     assert n_ticks == 1 and n_bw == 1
     arm = tmp_path / "rigid_arm.yaml"
     arm.write_text(text)

@@ -44,10 +44,17 @@ def composed_tick(sym, x):
     unmet = np.array(tau).ravel() + G.T @ f
     integ, held = sym["integrator"](x["integ"], step, tau, unmet, x["i_limit"],
                                     x["tension_mode"])
+    # the motor's set-point: the wire speed of q̇_ref + ω/(2ζ)·e, wound at r·sign + g·(θ − θ0)
+    dq_set = x["dq_ref"] + x["omega_n"] / (2 * x["zeta"]) * (x["q_ref"] - np.array(q_hat).ravel())
+    omega_ref = -(G @ dq_set) / (1 + strain) / (r * sign + g * turned)
+    kd_ref = np.full(len(f), float(x["kd_motor"][0]))
+    if x["tension_mode"]:
+        omega_ref, kd_ref = np.zeros(len(f)), np.zeros(len(f))
     return {"T_ref": sign * r * f, "q_hat": q_hat, "dq_hat": dq_hat, "f_ref": f,
             "tau_ref": tau, "integ_next": integ, "residual": residual, "converged": converged,
             "iterations": iterations, "tau_unmet": unmet, "qp_ok": 1.0 if x["tension_mode"]
-            else ok, "integ_held": held, "f_applied_next": x["f_sent"]}
+            else ok, "integ_held": held, "f_applied_next": x["f_sent"], "omega_ref": omega_ref,
+            "kd_ref": kd_ref}
 
 
 @pytest.mark.parametrize("name", BODY_MODULES)
@@ -78,6 +85,7 @@ def test_step_matches_the_composed_symbolic_tick(name, loaded, specs):
         x["f_applied"] = rng.uniform(5, 450, len(x["f_applied"]))
         x["f_sent"] = rng.uniform(5, 450, len(x["f_sent"]))
         x["theta0"] = x["theta"] + rng.normal(0, 3, len(x["theta"]))
+        x["kd_motor"] = np.array([rng.uniform(0.0, 1.0)])
         if k % 3 == 1:  # the estimator's model terms, on
             x["compliance"] = np.full(len(x["l0"]), 1 / 28000)
             x["l_extra"] = np.full(len(x["l0"]), 0.05)
