@@ -145,7 +145,7 @@ def rest_model(module: ModuleFiles) -> tuple[mujoco.MjModel, mujoco.MjData]:
     return model, data
 
 
-def _fragment(module: ModuleFiles) -> mujoco.MjSpec:
+def _fragment(module: ModuleFiles, cfg: SimConfig | None = None) -> mujoco.MjSpec:
     """The fragment without its ideal tension motors and its tendons.
 
     The plant's wire tendon runs through the same routing sites, so H(q) is
@@ -158,7 +158,32 @@ def _fragment(module: ModuleFiles) -> mujoco.MjSpec:
     child = mujoco.MjSpec.from_file(str(module.xml))
     for element in [*child.actuators, *child.tendons]:
         child.delete(element)
+    if cfg is not None and module.name in cfg.enforce_assumed:
+        _enforce_assumed(child)
     return child
+
+
+def _enforce_assumed(child: mujoco.MjSpec) -> None:
+    """Tie every joint to its master's first joint, as `coupling: rigid` does (`sim config:
+    joints.enforce_assumed`): the estimator's equal-angle assumption made true, to within
+    the constraint's softness (about 1 mrad between the continuum arm's units bent by
+    60 N of wire-tension difference, against 15 mrad free). Stiffer goes unstable at 1 kHz."""
+    leaders: dict[int, tuple[str, float, float]] = {}
+    coupled = {e.name for e in child.equalities}
+    for numeric in child.numerics:
+        if not numeric.name.startswith("dwd/joint/"):
+            continue
+        joint = numeric.name.removeprefix("dwd/joint/")
+        master, ratio, offset = (float(numeric.data[k]) for k in range(3))
+        leader = leaders.setdefault(int(master), (joint, ratio, offset))
+        if leader[0] == joint or f"couple_{joint}" in coupled:
+            continue
+        c1 = ratio / leader[1]
+        eq = child.add_equality(name=f"couple_{joint}", type=mujoco.mjtEq.mjEQ_JOINT,
+                                objtype=mujoco.mjtObj.mjOBJ_JOINT, name1=joint,
+                                name2=leader[0])
+        eq.data[:5] = [offset - c1 * leader[2], c1, 0.0, 0.0, 0.0]
+        eq.solref, eq.solimp = [0.004, 1.0], [0.99, 0.999, 0.001, 0.5, 2.0]
 
 
 def _wire_path(model: mujoco.MjModel, tendon: str) -> list[tuple[str, float]]:
@@ -302,7 +327,7 @@ def _attach_arm(spec, cfg, radius, unit, detacher, arm, slot_motor, layout) -> N
     if arm.kind != "arm":
         raise ConfigError(f"{arm.name} is a {arm.kind}, not an arm")
     rest, rest_data = rest_model(arm)
-    spec.attach(_fragment(arm), prefix=ARM, site=detacher)
+    spec.attach(_fragment(arm, cfg), prefix=ARM, site=detacher)
     for wire in arm.params["wires"]:
         slot = int(wire["slot"])
         wraps = _wire_path(rest, wire["name"])
@@ -342,7 +367,7 @@ def _attach_ee(spec, cfg, radius, ee: ModuleFiles, layout: Layout) -> None:
     if ee.kind != "end_effector":
         raise ConfigError(f"{ee.name} is a {ee.kind}, not an end-effector")
     rest, rest_data = rest_model(ee)
-    spec.attach(_fragment(ee), prefix=EE, site=spec.site(ARM + "ee_mount"))
+    spec.attach(_fragment(ee, cfg), prefix=EE, site=spec.site(ARM + "ee_mount"))
     (wire,) = ee.params["wires"]
     wraps = _wire_path(rest, wire["name"])
     first_site = wraps[1][1] if wraps[0][0] == "pulley" else wraps[0][1]

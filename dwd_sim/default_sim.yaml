@@ -12,6 +12,7 @@
 #   feedback latency      motor: {feedback_latency_s: 0}
 #   velocity noise        motor: {velocity_noise_rad_s: 0}
 #   backlash              engage: {motor_arm: {backlash_rad: 0}, arm_ee: {backlash_rad: 0}}
+#   equal-angle model     joints: {enforce_assumed: [continuum_arm]}  the units tied to their masters
 physics:
   timestep_s: 0.001           # [C] 1 kHz: the wire at its real stiffness (EA / free length), the features
                               #     and the continuum arm's 40 g units stay stable at any tension up to
@@ -63,6 +64,12 @@ engage:                       # convex-concave features (see dwd_sim/engagement.
   motor_arm: {lobes: 1, capture_speed_rad_s: 3.0, backlash_rad: 0.005}  # [P] ~10 s: four paths at ~0.5 rad/s;
                                                                         # [C] 0.3° play (0.08 mm at the pulley)
   arm_ee: {lobes: 6, capture_speed_rad_s: 3.0, backlash_rad: 0.005}     # [P] ~1 s: one path at ~0.5 rad/s; [C] play
+
+joints:
+  enforce_assumed: []         # modules whose `coupling: assumed` joints the plant ties to their master
+                              #     as a linkage would (an equality per joint, as for `rigid`): with
+                              #     [continuum_arm] the estimator's equal-angle assumption is exactly true.
+                              #     [] (default): those joints move on their own, as on the robot
 
 objects:                      # placed where the gripper's grasp site is at the given arm pose
   replace_on_attach: true     # re-place them whenever an end-effector is attached

@@ -102,6 +102,7 @@ class SimConfig:
     arm_ee: FeatureSim
     objects: tuple[ObjectSim, ...]
     replace_objects_on_attach: bool
+    enforce_assumed: tuple[str, ...] = ()  # modules whose `assumed` couplings the plant enforces
 
     @classmethod
     def load(cls, override: str | Path | Mapping | None = None) -> SimConfig:
@@ -249,9 +250,14 @@ def _build(raw: dict) -> SimConfig:
     objects = tuple(_object(name, ob.sub(name)) for name in ob.data if name != "replace_on_attach"
                     and ob.data[name] is not None)
     integrator = ph.choice("integrator", ("euler", "implicitfast", "implicit", "RK4"))
+    enforce = top.sub("joints").data.get("enforce_assumed")
+    if not (isinstance(enforce, list) and all(isinstance(n, str) and n for n in enforce)):
+        raise ConfigError("sim config: joints.enforce_assumed must be a list of module names, "
+                          f"got {enforce!r}")
     return SimConfig(timestep, steps * timestep, integrator,
                      ph.choice("cone", ("pyramidal", "elliptic")), ph.pos("mount_height_m"),
-                     motor, wire, wdu, features[0], features[1], objects, replace)
+                     motor, wire, wdu, features[0], features[1], objects, replace,
+                     tuple(enforce))
 
 
 def _required(value: float | None) -> float:

@@ -3,10 +3,17 @@
 The paper's table (Experiment, Rigid Arm Tracking Performance) gives, over a
 whole run of 225 grid targets, the RMSE of q against q̂, of q_ref against q̂
 and of q_ref against q, with q measured externally. Here q is the
-simulator's truth reduced to the master coordinates. A whole-run RMSE mixes
-moving and holding, so per target also: the settled error (mean |q_ref − q|
-over the last 20 % of its hold), the overshoot past the target along the move,
-and the time until q stays within `band_rad` of the target.
+simulator's truth reduced to the master coordinates, sampled every few ticks
+(`TrackingLog.sample`). A whole-run RMSE mixes moving and holding, so per
+target also:
+
+- the settled error: mean |q − goal| over the last 20 % of the hold (every
+  master and sample);
+- the overshoot: how far q went past the goal along the move, largest over
+  the masters that moved;
+- the time to settle: from the end of the move (q_ref at the goal) until q
+  stays within `band_rad` of the goal on every master; a target whose q is
+  still outside the band at the end of its hold never settled.
 """
 
 from __future__ import annotations
@@ -17,23 +24,25 @@ import numpy as np
 
 PAPER = {"q_vs_qhat": 0.087, "qref_vs_qhat": 0.145, "qref_vs_q": 0.177}
 SETTLED_FRACTION = 0.2
+BAND_RAD = 0.01  # settled: within this of the goal on every master (0.57°)
 
 
 @dataclass
 class TargetRecord:
-    """One target: when it was commanded, and the ticks of its move and hold."""
+    """One target: when it was commanded, its move's end, and the samples of move and hold."""
 
     goal: np.ndarray
     start: np.ndarray
     t0_s: float
+    move_end_s: float
     t: list[float] = field(default_factory=list)
     q: list[np.ndarray] = field(default_factory=list)
 
 
 class TrackingLog:
-    """Accumulates per-tick samples (revolute masters) and per-target records."""
+    """Accumulates samples (the revolute masters) and per-target records."""
 
-    def __init__(self, masters: int, band_rad: float = 0.02) -> None:
+    def __init__(self, masters: int, band_rad: float = BAND_RAD) -> None:
         self.n = masters
         self.band = band_rad
         self._sq = {"q_vs_qhat": 0.0, "qref_vs_qhat": 0.0, "qref_vs_q": 0.0}
@@ -42,8 +51,9 @@ class TrackingLog:
         self.series: dict[str, list] = {"t": [], "q_ref": [], "q_hat": [], "q": []}
         self.keep_series = False
 
-    def new_target(self, start: np.ndarray, goal: np.ndarray, t_s: float) -> None:
-        self.targets.append(TargetRecord(np.array(goal), np.array(start), t_s))
+    def new_target(self, start: np.ndarray, goal: np.ndarray, t_s: float,
+                   move_s: float) -> None:
+        self.targets.append(TargetRecord(np.array(goal), np.array(start), t_s, t_s + move_s))
 
     def sample(self, t_s: float, q_ref: np.ndarray, q_hat: np.ndarray, q: np.ndarray) -> None:
         self._sq["q_vs_qhat"] += float(np.sum((q - q_hat) ** 2))
@@ -59,44 +69,55 @@ class TrackingLog:
                          ("q", q.copy())):
                 self.series[k].append(v)
 
+    @property
+    def samples(self) -> int:
+        return self._count // max(self.n, 1)
+
     def rmse(self) -> dict[str, float]:
         n = max(self._count, 1)
         return {k: round(float(np.sqrt(v / n)), 4) for k, v in self._sq.items()}
 
-    def per_target(self) -> dict[str, dict[str, float]]:
-        settled, overshoot, settle_s = [], [], []
+    def per_target(self) -> dict[str, dict]:
+        """`settled` (error, time) and `overshoot` over the targets, summarised."""
+        error, overshoot, settle = [], [], []
         for rec in self.targets:
-            if len(rec.q) < 5:
+            t, q = np.array(rec.t), np.array(rec.q)
+            hold = t >= rec.move_end_s
+            if hold.sum() < 2:
                 continue
-            q = np.array(rec.q)
-            t = np.array(rec.t)
-            tail = q[int(len(q) * (1 - SETTLED_FRACTION)):]
-            settled.append(float(np.mean(np.abs(tail - rec.goal))))
+            t_hold, q_hold = t[hold], q[hold]
+            tail = q_hold[int(len(q_hold) * (1 - SETTLED_FRACTION)):]
+            error.append(float(np.mean(np.abs(tail - rec.goal))))
             step = rec.goal - rec.start
-            direction = np.sign(step)
-            past = (q - rec.goal) * direction  # > 0: beyond the goal along the move
+            past = (q - rec.goal) * np.sign(step)  # > 0: beyond the goal along the move
             moved = np.abs(step) > 1e-9
-            overshoot.append(float(np.max(np.where(moved, past, 0.0).max(axis=0).clip(0))))
-            outside = np.any(np.abs(q - rec.goal) > self.band, axis=1)
-            last_out = np.nonzero(outside)[0]
-            if len(last_out) == 0:
-                settle_s.append(0.0)
-            elif last_out[-1] < len(q) - 1:
-                settle_s.append(float(t[last_out[-1] + 1] - rec.t0_s))
+            overshoot.append(float(np.where(moved, past, 0.0).max(initial=0.0)))
+            outside = np.nonzero(np.any(np.abs(q_hold - rec.goal) > self.band, axis=1))[0]
+            if len(outside) == 0:
+                settle.append(0.0)
+            elif outside[-1] < len(q_hold) - 1:
+                settle.append(float(t_hold[outside[-1] + 1] - rec.move_end_s))
             else:
-                settle_s.append(float("inf"))  # never settled within the hold
-        return {"settled_error_rad": _summary(settled), "overshoot_rad": _summary(overshoot),
-                "time_to_settle_s": _summary(settle_s)}
+                settle.append(float("inf"))  # still outside the band when the hold ended
+        time = _summary(settle)
+        return {"settled": {"error_rad": _summary(error), "time_s": time,
+                            "never": int(np.count_nonzero(~np.isfinite(settle))),
+                            "band_rad": self.band, "tail_of_hold": SETTLED_FRACTION},
+                "overshoot": {"rad": _summary(overshoot)}}
 
 
-def _summary(values: list[float]) -> dict[str, float]:
+def _summary(values: list[float]) -> dict[str, float | None]:
+    """mean over the finite values; median and max of all (inf: never); None if empty."""
     if not values:
-        return {"mean": float("nan"), "median": float("nan"), "max": float("nan"), "count": 0}
+        return {"mean": None, "median": None, "max": None}
     a = np.array(values)
     finite = a[np.isfinite(a)]
-    return {"mean": round(float(finite.mean()), 4) if len(finite) else float("inf"),
-            "median": round(float(np.median(a)), 4), "max": round(float(a.max()), 4),
-            "unsettled": int(np.count_nonzero(~np.isfinite(a))), "count": len(a)}
+
+    def r(v: float) -> float | None:
+        return round(float(v), 4) if np.isfinite(v) else None  # JSON has no inf
+
+    return {"mean": r(finite.mean()) if len(finite) else None, "median": r(np.median(a)),
+            "max": r(a.max())}
 
 
 def grid_targets(lo: np.ndarray, hi: np.ndarray, steps: int = 15) -> np.ndarray:
@@ -108,3 +129,8 @@ def grid_targets(lo: np.ndarray, hi: np.ndarray, steps: int = 15) -> np.ndarray:
         cols = axes[1] if i % 2 == 0 else axes[1][::-1]
         rows += [[a, b] for b in cols]
     return np.array(rows)
+
+
+GRID_ORDER = ("centres of {n} equal divisions of each joint's range; joint 1 row by row, "
+              "joint 2 along each row, every other row backwards (consecutive targets are "
+              "neighbours)")

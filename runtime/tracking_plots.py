@@ -1,5 +1,5 @@
 """PNG plots of `dwd bench tracking`: q_ref, q̂ and q against time (as the paper's figure),
-and, for a rate study, each RMSE and the overshoot against the control rate.
+each RMSE and the overshoot against the control rate, and the model-error study.
 
 matplotlib is a development dependency; the robot computer never needs it.
 """
@@ -7,11 +7,15 @@ matplotlib is a development dependency; the robot computer never needs it.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+ZOOM_S = 12.0  # the right-hand panels: the first seconds of the run, where the moves show
+LABELS = (("q_vs_qhat", "q vs q̂"), ("qref_vs_qhat", "q_ref vs q̂"), ("qref_vs_q", "q_ref vs q"))
 
-def write_plots(runs: list[dict], folder: Path) -> list[Path]:
+
+def _pyplot() -> Any:
     try:
         import matplotlib
 
@@ -20,49 +24,104 @@ def write_plots(runs: list[dict], folder: Path) -> list[Path]:
     except ImportError:
         raise SystemExit("dwd bench tracking --plot needs matplotlib: pip install matplotlib "
                          "(it is in the project's dev extra)") from None
+    return plt
+
+
+def write_plots(runs: list[dict], folder: Path,
+                study: list[tuple[str, dict]] | None = None) -> list[Path]:
+    plt = _pyplot()
     folder.mkdir(parents=True, exist_ok=True)
-    written = []
-    for run in runs:
-        series = run.get("series")
-        if not series or not series["t"]:
-            continue
-        t = np.array(series["t"])
-        t = t - t[0]
-        fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-        for k, ax in enumerate(axes):
+    written = [_time_series(plt, run, folder) for run in runs if run.get("series")]
+    if study is not None:
+        written.append(_study(plt, study, folder))
+    elif len(runs) > 1:
+        written.append(_versus_rate(plt, runs, folder))
+    return written
+
+
+def _time_series(plt: Any, run: dict, folder: Path) -> Path:
+    """Joint 1 and joint 2 (q_ref, q̂, q), then the errors, whole run and its first seconds."""
+    series = {k: np.array(v) for k, v in run["series"].items()}
+    t = series["t"] - series["t"][0]
+    fig, axes = plt.subplots(3, 2, figsize=(13, 8), sharex="col", sharey="row",
+                             gridspec_kw={"width_ratios": [3, 1], "height_ratios": [2, 2, 1.3]})
+    zoom = t <= ZOOM_S
+    for col, keep in ((0, slice(None)), (1, zoom)):
+        for k in range(2):
+            ax = axes[k, col]
             for key, style, label in (("q_ref", "k--", "q_ref"), ("q_hat", "b-", "q̂"),
                                       ("q", "r-", "q (truth)")):
-                ax.plot(t, np.array(series[key])[:, k], style, lw=0.8, label=label)
-            ax.set_ylabel(f"joint {k + 1} [rad]")
+                ax.plot(t[keep], series[key][keep, k], style, lw=0.7, label=label)
+        ax = axes[2, col]
+        for k, color in ((0, "tab:red"), (1, "tab:orange")):
+            ax.plot(t[keep], 1e3 * (series["q_ref"] - series["q"])[keep, k], "-", color=color,
+                    lw=0.6, label=f"q_ref − q, joint {k + 1}")
+            ax.plot(t[keep], 1e3 * (series["q"] - series["q_hat"])[keep, k], ":", color=color,
+                    lw=0.8, label=f"q − q̂, joint {k + 1}")
+        for ax in axes[:, col]:
             ax.grid(alpha=0.3)
-        axes[0].legend(loc="upper right", ncol=3)
-        axes[-1].set_xlabel("time [s]")
-        r = run["rmse"]
-        fig.suptitle(f"{run['module']} at {run['rate_hz']:g} Hz: RMSE q vs q̂ {r['q_vs_qhat']}, "
-                     f"q_ref vs q̂ {r['qref_vs_qhat']}, q_ref vs q {r['qref_vs_q']} rad")
-        fig.tight_layout()
-        path = folder / f"tracking_{run['rate_hz']:g}hz.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
-    if len(runs) > 1:
-        rates = [r["rate_hz"] for r in runs]
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        for key, label in (("q_vs_qhat", "q vs q̂"), ("qref_vs_qhat", "q_ref vs q̂"),
-                           ("qref_vs_q", "q_ref vs q")):
-            ax.plot(rates, [r["rmse"][key] for r in runs], "o-", label=f"RMSE {label}")
-            ax.axhline(runs[0]["paper"][key], ls=":", lw=0.8, color=ax.lines[-1].get_color())
-        ax.plot(rates, [r["overshoot_rad"]["median"] for r in runs], "s--",
-                label="overshoot (median)")
-        ax.set_xscale("log")
-        ax.set_xlabel("control rate [Hz]")
-        ax.set_ylabel("[rad]")
-        ax.set_title("rigid arm, 225 targets (dotted: the paper's RMSEs at ~50 Hz)")
-        ax.grid(alpha=0.3, which="both")
-        ax.legend()
-        fig.tight_layout()
-        path = folder / "tracking_vs_rate.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
-    return written
+    for k in range(2):
+        axes[k, 0].set_ylabel(f"joint {k + 1} [rad]")
+    axes[2, 0].set_ylabel("error [mrad]")
+    axes[0, 0].legend(loc="upper right", ncol=3)
+    axes[2, 0].legend(loc="upper right", ncol=4, fontsize=7)
+    axes[2, 0].set_xlabel("time in CONTROL [s]")
+    axes[2, 1].set_xlabel(f"the first {ZOOM_S:g} s")
+    r = run["rmse"]
+    fig.suptitle(f"rigid arm, {run['targets']} grid targets at {run['rate_hz']:g} Hz: RMSE "
+                 f"q vs q̂ {r['q_vs_qhat']}, q_ref vs q̂ {r['qref_vs_qhat']}, q_ref vs q "
+                 f"{r['qref_vs_q']} rad (paper at ~50 Hz: 0.087, 0.145, 0.177)")
+    fig.tight_layout()
+    path = folder / f"tracking_{run['rate_hz']:g}hz.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _versus_rate(plt: Any, runs: list[dict], folder: Path) -> Path:
+    runs = sorted(runs, key=lambda r: r["rate_hz"])
+    rates = [r["rate_hz"] for r in runs]
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    for key, label in LABELS:
+        line, = ax.plot(rates, [r["rmse"][key] for r in runs], "o-", label=f"RMSE {label}")
+        ax.axhline(runs[0]["paper"][key], ls=":", lw=1.0, color=line.get_color())
+    ax.plot(rates, [r["overshoot"]["rad"]["mean"] for r in runs], "s--",
+            label="overshoot (mean per target)")
+    ax.plot(rates, [r["settled"]["error_rad"]["mean"] for r in runs], "^--",
+            label="settled error (mean)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xticks(rates, [f"{r:g}" for r in rates])
+    ax.set_xlabel("control rate [Hz]")
+    ax.set_ylabel("[rad]")
+    ax.set_title("rigid arm, 225 targets (dotted: the paper's RMSEs at ~50 Hz)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = folder / "tracking_vs_rate.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _study(plt: Any, study: list[tuple[str, dict]], folder: Path) -> Path:
+    names = [name for name, _ in study]
+    y = np.arange(len(names))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 0.45 * len(names) + 1.5), sharey=True)
+    for ax, pick, title in ((axes[0], lambda run: run, "rigid arm"),
+                            (axes[1], lambda run: run.get("continuum"), "continuum arm")):
+        for j, (key, label) in enumerate(LABELS):
+            values = [(pick(run) or {}).get("rmse", {}).get(key, np.nan) for _, run in study]
+            ax.barh(y + (j - 1) * 0.27, values, height=0.27, label=label)
+        ax.set_title(f"{title}: RMSE [rad]")
+        ax.grid(alpha=0.3, axis="x")
+    axes[0].set_yticks(y, names)
+    axes[0].invert_yaxis()
+    axes[1].legend(fontsize=8)
+    rate = next(run["rate_hz"] for _, run in study if "rate_hz" in run)
+    fig.suptitle(f"model-error study at {rate:g} Hz: each realism term of the simulator off")
+    fig.tight_layout()
+    path = folder / "tracking_model_errors.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

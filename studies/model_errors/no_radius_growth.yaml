@@ -1,0 +1,2 @@
+# Model-error study: the winding radius stays at the motor-unit's 16 mm.
+wire: {radius_growth: false}
