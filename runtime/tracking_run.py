@@ -70,19 +70,24 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
         log = TrackingLog(int(rev.sum()))
         log.keep_series = keep_series
         prismatic: list[float] = []
-        ticks = [0]
+        ticks, truth_next = [0], [None]
 
         def observe(t_s: float, result: Any) -> None:
+            # In lock-step the plant advances once a tick's commands are all in, so the truth
+            # read after tick k's exchange is the instant t_k + dt that tick k+1's replies, q̂
+            # and q_ref describe: it is kept and paired with them.
             if m.state is not State.CONTROL or not m.stepped:
+                truth_next[0] = None
                 return
             ticks[0] += 1
-            if ticks[0] % every:
-                return
-            q_true = np.asarray(s.world.truth().modules[arm].q_master)
-            q_hat = m.control.out.q_hat
-            log.sample(t_s, m.control.q_ref[rev], q_hat[rev], q_true[rev])
-            if not rev.all():
-                prismatic.append(float(np.max(np.abs(q_true[~rev] - q_hat[~rev]))))
+            q_true = truth_next[0]
+            if q_true is not None:
+                q_hat = m.control.out.q_hat
+                log.sample(t_s, m.control.q_ref[rev], q_hat[rev], q_true[rev])
+                if not rev.all():
+                    prismatic.append(float(np.max(np.abs(q_true[~rev] - q_hat[~rev]))))
+            truth_next[0] = None if (ticks[0] + 1) % every else np.array(
+                s.world.truth().modules[arm].q_master)
 
         s.loop.observers.append(observe)
         lo, hi = m.body.q_lo, m.body.q_hi

@@ -40,5 +40,5 @@ def test_a_bad_enforce_list_is_refused_with_its_key():
     from dwd_sim.sim_config import SimConfig
     from runtime.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="joints.enforce_assumed must be a list"):
+    with pytest.raises(ConfigError, match=r"joints\.enforce_assumed must be a list"):
         SimConfig.load({"joints": {"enforce_assumed": "continuum_arm"}})

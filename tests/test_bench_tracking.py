@@ -1,0 +1,125 @@
+"""`dwd bench tracking`: its figures from known samples, its input checks, a short real run."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from runtime.tracking import TrackingLog, grid_targets
+from tests.conftest import BODY_MODULES, GENERATED, ROOT
+
+
+def test_the_grid_is_the_papers_and_visits_neighbours():
+    lo, hi = np.array([-np.pi / 4, -0.6]), np.array([np.pi / 4, np.pi / 4])
+    g = grid_targets(lo, hi, 15)
+    assert g.shape == (225, 2)
+    step = (hi - lo) / 15
+    for k in range(2):
+        assert np.allclose(np.unique(g[:, k]), lo[k] + step[k] * (np.arange(15) + 0.5))
+    jumps = np.abs(np.diff(g, axis=0)) / step
+    assert np.all(np.isclose(jumps.sum(axis=1), 1.0))  # one division on one joint at a time
+
+
+def test_figures_from_known_samples():
+    """A target reached along 0.5 s, overshooting by 0.02 rad and settling back: each figure
+    as computed by hand; an estimate off by a constant gives that constant as RMSE."""
+    log = TrackingLog(1, band_rad=0.01)
+    log.new_target(np.array([0.0]), np.array([1.0]), 0.0, 0.5)
+    t = np.arange(0, 1.5, 0.01)
+    q = np.where(t < 0.5, 2 * t, 1.0 + 0.02 * np.exp(-(t - 0.5) / 0.1))
+    for tk, qk in zip(t, q, strict=True):
+        ref = min(2 * tk, 1.0)
+        log.sample(float(tk), np.array([ref]), np.array([qk + 0.003]), np.array([qk]))
+    rmse = log.rmse()
+    assert rmse["q_vs_qhat"] == pytest.approx(0.003, abs=1e-6)
+    want = np.sqrt(np.mean((np.minimum(2 * t, 1.0) - q) ** 2))
+    assert rmse["qref_vs_q"] == pytest.approx(want, abs=1e-4)
+    f = log.per_target()
+    assert f["overshoot"]["rad"]["max"] == pytest.approx(0.02, abs=1e-4)
+    hold = t[t >= 0.5]
+    tail = q[t >= 0.5][int(len(hold) * 0.8):]
+    assert f["settled"]["error_rad"]["mean"] == pytest.approx(np.mean(tail - 1.0), abs=1e-4)
+    # within 0.01 of the goal once 0.02·exp(−τ/0.1) < 0.01: τ = 0.1·ln 2 ≈ 0.069 s
+    assert f["settled"]["time_s"]["max"] == pytest.approx(0.07, abs=0.011)
+    assert f["settled"]["never"] == 0
+
+
+def test_a_target_that_never_gets_into_the_band_is_counted():
+    log = TrackingLog(1, band_rad=0.01)
+    log.new_target(np.array([0.0]), np.array([1.0]), 0.0, 0.1)
+    for tk in np.arange(0, 0.6, 0.01):
+        log.sample(float(tk), np.array([1.0]), np.array([0.9]), np.array([0.9]))
+    f = log.per_target()
+    assert f["settled"]["never"] == 1 and f["settled"]["time_s"]["max"] is None
+    assert f["settled"]["error_rad"]["mean"] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (["--rates", "50,fast"], "--rates"),
+    (["--rates", "5000"], "rates must be"),
+    (["--hold", "0"], "--hold must be"),
+    (["--sim-config", "no_such_file.yaml"], "no such file"),
+    (["--study", "model-errors", "--rates", "50,100"], "--study sets"),
+    (["--estimator", "magic"], "invalid choice"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, words, capsys):
+    from runtime.bench_tracking import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(args)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("dwd bench tracking: ") and words in err[0], err
+
+
+def test_every_study_sim_config_loads_and_switches_something_off():
+    from dwd_sim.sim_config import SimConfig
+    from runtime.tracking_study import MODEL_ERRORS, STUDY_DIR, study_jobs
+
+    default = SimConfig.load()
+    files = [v.sim_config for v in MODEL_ERRORS if v.sim_config]
+    assert sorted(files) == sorted(p.name for p in (ROOT / STUDY_DIR).glob("*.yaml"))
+    for name in files:
+        assert SimConfig.load(ROOT / STUDY_DIR / name) != default, name
+    jobs = study_jobs({"random": 5, "rate": 500.0}, ROOT / STUDY_DIR)
+    assert {job["arm"] for _, job in jobs} == {"rigid_arm", "continuum_arm"}
+
+
+def test_the_estimator_variants(compiled):
+    from runtime.errors import ConfigError
+    from runtime.tracking_run import GROWTH_M_PER_RAD, estimator_model
+
+    body = compiled["rigid_arm"].body
+    assert estimator_model(body, "declared") is None
+    assert estimator_model(body, "stiff") == {"axial_stiffness_n": None, "extra_length_m": 0.0,
+                                              "radius_growth_m_per_rad": 0.0}
+    both = estimator_model(body, "stretch+growth")
+    assert both["axial_stiffness_n"] == body.control.wire_stretch.axial_stiffness_n
+    assert both["radius_growth_m_per_rad"] == pytest.approx(1.59e-5, rel=0.01)
+    assert both["radius_growth_m_per_rad"] == GROWTH_M_PER_RAD
+    stiff = [n for n in BODY_MODULES if compiled[n].body.control.wire_stretch is None]
+    for name in stiff:  # nothing to model: refused, not silently stiff
+        with pytest.raises(ConfigError, match="declares no wire_stretch"):
+            estimator_model(compiled[name].body, "stretch")
+
+
+def test_a_short_run_gives_the_issues_json(capsys, generated):
+    """4 grid targets and 2 continuum targets at 100 Hz, one process: the schema, the paper's
+    table beside it, and tracking far inside the paper's figures."""
+    from runtime.bench_tracking import main
+
+    assert main(["--json", "--rate", "100", "--steps", "2", "--continuum", "2", "--hold",
+                 "0.4", "--jobs", "1", "--generated", str(GENERATED)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["rate_hz"] == 100 and doc["targets"] == 4
+    assert set(doc["rmse"]) == {"q_vs_qhat", "qref_vs_qhat", "qref_vs_q"}
+    assert doc["paper"] == {"q_vs_qhat": 0.087, "qref_vs_qhat": 0.145, "qref_vs_q": 0.177}
+    for key in ("settled", "overshoot", "order", "move", "hold_s"):
+        assert key in doc
+    assert all(0 < v < doc["paper"][k] / 2 for k, v in doc["rmse"].items()), doc["rmse"]
+    assert doc["settled"]["error_rad"]["mean"] < 0.02
+    c = doc["continuum"]
+    assert c["module"] == "continuum_arm" and c["targets"] == 2
+    assert 0 < c["rmse"]["q_vs_qhat"] < 0.05 and 0 < c["rmse"]["qref_vs_q"] < 0.1
