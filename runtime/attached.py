@@ -303,8 +303,10 @@ class AttachedModule:
         if self._t_s < self._blend_until:
             self._blend(out.f_ref_n.tolist())
             return
-        for i, t in enumerate(out.T_ref_nm.tolist()):
-            self.commands[i] = MotorCommand(t)
+        # the MIT command: the torque, and the motor's own damping about the planned speed
+        for i, (t, v, kd) in enumerate(zip(out.T_ref_nm.tolist(), out.omega_ref.tolist(),
+                                           out.kd_ref.tolist(), strict=True)):
+            self.commands[i] = MotorCommand(t, v, kd)
 
     def _blend(self, f_ref: list[float]) -> None:
         """Bumpless transfer from the calibration tensions to the controller's."""
