@@ -23,6 +23,7 @@ def motor_unit_params(mu: MotorUnitSpec) -> dict:
         "motors": [{"name": m.name, "can_id": m.can_id, "sign": m.sign, "model": m.model}
                    for m in mu.motors],
         "slots": [{"slot": s, "motor": m} for s, m in mu.slots],
+        "safety": dict(mu.safety),
     }
 
 
@@ -59,4 +60,5 @@ def module_params(spec: ModuleSpec, model: WireModel) -> dict:
         "point_names": list(model.point_names),
         "joint_names": list(model.joint_names),
         "links": [{"name": link.name, "parent": link.parent} for link in spec.links],
+        "safety": dict(spec.safety),
     }

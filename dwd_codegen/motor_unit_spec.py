@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from dwd_codegen import limits
 from dwd_codegen.schema import Reader
+from dwd_codegen.spec_safety import Safety, read_safety
 from dwd_codegen.yaml_lines import LineOf, no_lines
 from runtime.motors.ranges import MODEL_RANGES
 
@@ -46,6 +47,7 @@ class MotorUnitSpec:
     motors: tuple[Motor, ...]
     slots: tuple[tuple[int, str | None], ...]  # detacher slot → motor name (None: spare)
     reply_deadline_ms: float = DEFAULT_REPLY_DEADLINE_MS
+    safety: Safety = ()  # the fault reactions' thresholds given (the runtime has defaults)
     line_of: LineOf = field(default=no_lines, compare=False, repr=False)
 
     kind = "motor_unit"
@@ -56,7 +58,7 @@ class MotorUnitSpec:
 
 def read_motor_unit(top: Reader, sha: str, line_of: LineOf) -> MotorUnitSpec:
     """Type a motor-unit description; problems go to `top.problems`."""
-    top.mapping({"description", "reply_deadline_ms"},
+    top.mapping({"description", "reply_deadline_ms", "safety"},
                 {"name", "kind", "host_id", "can_timeout_ms", "winding_radius_m",
                  "torque_limit_nm", "tension_limit_n", "rotor_inertia_kg_m2", "motors",
                  "motor_arm_detacher"})
@@ -98,4 +100,4 @@ def read_motor_unit(top: Reader, sha: str, line_of: LineOf) -> MotorUnitSpec:
         motors=tuple(motors), slots=tuple(slots),
         reply_deadline_ms=deadline.number(minimum=0.2, maximum=50.0, unit="ms")
         if top.has("reply_deadline_ms") else DEFAULT_REPLY_DEADLINE_MS,
-        line_of=line_of)
+        safety=read_safety(top, "motor_unit"), line_of=line_of)

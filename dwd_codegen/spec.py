@@ -23,6 +23,7 @@ from dwd_codegen.motor_unit_spec import Motor as Motor  # re-exported: the spec'
 from dwd_codegen.motor_unit_spec import MotorUnitSpec, read_motor_unit
 from dwd_codegen.schema import Reader
 from dwd_codegen.spec_control import Control, read_control
+from dwd_codegen.spec_safety import Safety, read_safety
 from dwd_codegen.yaml_lines import LineOf, no_lines
 
 ORIGIN = (0.0, 0.0, 0.0)
@@ -124,6 +125,7 @@ class ModuleSpec:
     tension_max_n: float | None
     calibration: Calibration
     control: Control
+    safety: Safety = ()  # this module's own fault thresholds (over the motor-unit's)
     line_of: LineOf = field(default=no_lines, compare=False, repr=False)
 
     @property
@@ -167,7 +169,8 @@ def _located(problem: Problem, data: object) -> Problem:
 # -- body modules ----------------------------------------------------------------------
 
 def _module(top: Reader, kind: str, sha: str, line_of: LineOf) -> ModuleSpec:
-    allowed = {"description", "tension_limit_n"} | ({"ee_mount"} if kind == "arm" else set())
+    allowed = {"description", "tension_limit_n", "safety"} | (
+        {"ee_mount"} if kind == "arm" else set())
     top.mapping(allowed, {"name", "kind", "masters", "links", "wires", "calibration", "control"})
     masters = tuple(_master(r) for r in top.get("masters").items(
         limits.MAX_DIM, "masters", "the estimator solves its steps exactly over every active "
@@ -198,7 +201,8 @@ def _module(top: Reader, kind: str, sha: str, line_of: LineOf) -> ModuleSpec:
         masters=masters, links=links, wires=wires, ee_mount=ee_mount,
         tension_min_n=tmin, tension_max_n=tmax,
         calibration=_calibration(top.get("calibration"), names, [w.name for w in wires]),
-        control=read_control(top.get("control"), names, kind), line_of=line_of)
+        control=read_control(top.get("control"), names, kind),
+        safety=read_safety(top, kind), line_of=line_of)
 
 
 def _position(r: Reader) -> tuple[float, float, float]:

@@ -231,9 +231,13 @@ class AdapterFaults:
 
     recv_error: the next `recv` raises `can.CanOperationError` with this text, once (as
         socketcan's "Network is down", pcan's receive-queue overrun or bus-off do).
+    failed_sends: the next this many `send`s raise `can.CanOperationError` with
+        `send_error` (a full transmit queue, an unplugged cable); nothing reaches the motors.
     """
 
     recv_error: str | None = None
+    failed_sends: int = 0
+    send_error: str = "Transmit buffer full"
 
 
 class SimBus(can.BusABC):
@@ -338,6 +342,10 @@ class SimBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if self._is_shutdown:
             raise can.CanOperationError("dwd-sim bus is shut down")
+        faults = self.adapter_faults
+        if faults.failed_sends > 0:
+            faults.failed_sends -= 1
+            raise can.CanOperationError(faults.send_error)
         if self.receive_own_messages:
             self._schedule(0.0, p.Frame(msg.arbitration_id, bytes(msg.data)))
         if msg.is_extended_id and not msg.is_remote_frame and not msg.is_error_frame:

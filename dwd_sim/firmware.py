@@ -118,6 +118,13 @@ class FaultHooks:
     report_fault_word: a type-21 report with this raw fault word on the next step
         (bits without a type-2 counterpart, such as 8 and 9), then reset to 0.
     old_firmware_reports: active reports go out as type 2, as old firmware sends them.
+    angle_offset_rad: added to the angle the motor reports (an encoder glitch, a lost turn:
+        the shaft does not move, its reading jumps).
+    temperature_offset_c: added to the reported temperature (a winding hotter than the
+        model's), below the firmware's own cut-out unless it reaches OVERTEMPERATURE_C.
+
+    `corrupt_next` also takes the Corruption's value as a string ("short"): the
+    runtime's fault suite sets hooks by duck typing, without importing the simulator.
     """
 
     stop_replying: bool = False
@@ -127,6 +134,8 @@ class FaultHooks:
     injected: p.FeedbackFault = p.NO_FAULTS
     report_fault_word: int = 0
     old_firmware_reports: bool = False
+    angle_offset_rad: float = 0.0
+    temperature_offset_c: float = 0.0
 
     def set_fault_bit(self, fault: p.FeedbackFault) -> None:
         self.injected |= fault
@@ -222,7 +231,7 @@ class SimMotor:
         """Reported temperature: the thermal model's, unless the overheat hook pins it."""
         if self.faults.overheat:
             return max(self.thermal_c, OVERTEMPERATURE_C + 5.0)
-        return self.thermal_c
+        return self.thermal_c + self.faults.temperature_offset_c
 
     @property
     def can_timeout_s(self) -> float:
@@ -337,7 +346,7 @@ class SimMotor:
             self.can_id,
             self.host_id,
             self.ranges,
-            angle_rad=wrap_angle(self.mech_pos_rad),
+            angle_rad=wrap_angle(self.mech_pos_rad + self.faults.angle_offset_rad),
             velocity_rad_s=v,
             torque_nm=self.torque_nm,
             temperature_c=self.temperature_c,
@@ -409,7 +418,7 @@ class SimMotor:
         if hooks.stop_replying:
             return []
         if hooks.corrupt_next is not None and frames:
-            frames[0] = _corrupt(frames[0], hooks.corrupt_next)
+            frames[0] = _corrupt(frames[0], Corruption(hooks.corrupt_next))
             hooks.corrupt_next = None
         delay = max(hooks.reply_delay_s, self._last_due_s - now_s)
         self._last_due_s = now_s + delay

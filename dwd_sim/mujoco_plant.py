@@ -42,6 +42,7 @@ from dwd_sim.assembly import ARM, EE, Layout, ModuleFiles, compose
 from dwd_sim.can_interface import register_plant
 from dwd_sim.couplings import Couplings
 from dwd_sim.plant import MitLaw, PlantFactory
+from dwd_sim.plant_faults import PlantFaults
 from dwd_sim.scene import place_objects
 from dwd_sim.sim_config import SimConfig
 from dwd_sim.truth import Truth, TruthIndex
@@ -80,6 +81,7 @@ class MujocoPlant:
         self._wall0: float | None = None
         self._sim0 = 0.0
         self._placed = False
+        self.faults = PlantFaults()  # loads a test's hand puts on the robot (plant_faults)
         self.model: mujoco.MjModel
         self.data: mujoco.MjData
         self.layout: Layout
@@ -306,6 +308,7 @@ class MujocoPlant:
         if ee is not None and (self.cfg.replace_objects_on_attach or not self._placed):
             self.place_objects()
         self.truth_index = TruthIndex(model, layout, paths, self.motor_unit)
+        self.faults.apply(model, data)
         self._refresh()
         mujoco.mj_forward(model, data)
         self._positions_at = -1.0

@@ -8,12 +8,19 @@ the bus object, so it never imports the simulator.
 
 Every method takes the unit's lock: in real time the simulator's clock
 thread advances the plant concurrently.
+
+Fault hooks (the fault-injection suite's hands, `dwd_sim.plant_faults`):
+`pull` a link, `load_joint`, `release` every load; `slip_wire`, `break_wire`,
+`repair_wire`. Names are the module's own (its manifest's links, joint_names
+and wires).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
+from dwd_sim import plant_faults
 from runtime.errors import RefusedCommand
 
 
@@ -80,3 +87,36 @@ class SimWorld:
         the module's frame: what a viewer draws beside the estimate (dearer: ~30 Hz)."""
         with self._unit.lock:
             return self._plant.points(module)
+
+    # ------------------------------------------------------------------ fault hooks
+
+    def pull(self, module: str, link: str, force_n: Sequence[float],
+             torque_nm: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """A hand pulls on a module's link (world frame, at its centre of mass) until released."""
+        with self._unit.lock:
+            plant_faults.pull(self._plant, module, link, force_n, torque_nm)
+
+    def load_joint(self, module: str, joint: str, value: float) -> None:
+        """A generalised force on a module's joint (N m or N) until released."""
+        with self._unit.lock:
+            plant_faults.load_joint(self._plant, module, joint, value)
+
+    def release(self) -> None:
+        """Take every load off."""
+        with self._unit.lock:
+            self._plant.faults.release(self._plant.model, self._plant.data)
+
+    def slip_wire(self, module: str, wire: str, metres: float) -> None:
+        """The wire's anchor slides by `metres` (its unstretched length grows)."""
+        with self._unit.lock:
+            plant_faults.slip(self._plant, module, wire, metres)
+
+    def break_wire(self, module: str, wire: str) -> None:
+        """The wire parts: slack for good, until repaired."""
+        with self._unit.lock:
+            plant_faults.break_wire(self._plant, module, wire)
+
+    def repair_wire(self, module: str, wire: str) -> None:
+        """A new wire tied at the present length (with a fresh wire's slack)."""
+        with self._unit.lock:
+            plant_faults.repair(self._plant, module, wire)

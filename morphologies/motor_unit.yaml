@@ -18,6 +18,19 @@ tension_limit_n: {min: 5.0, max: 450.0}
 # Through the 16 mm radius that is 3.9 kg on every wire: the controller's inertia model
 # M(q) includes it, J/r² GᵀG, and for the grippers it outweighs the links.
 rotor_inertia_kg_m2: 1.0e-3
+# The fault reactions (runtime/safety.py): what sends a module to FREE (zero tension). Every
+# key is optional (these are the defaults); a body module's YAML may set the per-module ones
+# (overtension_*, max_residual_m, estimator_ticks, limit_margin, saturation_*) for itself.
+safety:
+  missing_reply_ticks: 3      # a motor silent this many ticks in a row: its modules FREE
+  max_temperature_c: 90.0     # a motor hotter than this (the RS00 cuts out later): FREE
+  overtension_margin_n: 30.0  # measured tension (τ − J·dω/dt)/r above f_max by this much ...
+  overtension_ticks: 3        # ... this many ticks in a row: that module FREE
+  max_residual_m: 0.005       # wire lengths no pose explains (a slip or a break) ...
+  estimator_ticks: 3          # ... or no convergence, this many ticks in a row: FREE
+  limit_margin: 0.05          # q̂ pinned at a limit, the pose beyond it by this share of the range
+  saturation_unmet: 0.5       # τ_ref unmet by more than this (N m or N) ...
+  saturation_warn_s: 1.0      # ... for this long: a warning, counted
 motors:
   - {name: m1, can_id: 1, sign: 1, model: RS00}
   - {name: m2, can_id: 2, sign: -1, model: RS00}   # mounted mirrored: winds the other way

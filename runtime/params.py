@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from runtime.errors import StaleModuleError
+from runtime.safety_settings import MODULE_KEYS, read_safety
 
 _REBUILD = "run `make generate`"
 
@@ -98,6 +99,8 @@ class BodyParams:
     point_names: tuple[str, ...]
     joint_names: tuple[str, ...]
     links: tuple[tuple[str, str], ...]  # (link, parent)
+    #: the module's own fault thresholds (its YAML's `safety:`), over the motor-unit's
+    safety: tuple[tuple[str, float], ...] = ()
 
     @property
     def master_names(self) -> tuple[str, ...]:
@@ -148,7 +151,9 @@ class BodyParams:
                    tuple(r.names("point_names")), tuple(r.names("joint_names")),
                    tuple((x.str("name"), x.str("parent")) for x in (
                        _Read(link, f"{r.where}.links[{i}]")
-                       for i, link in enumerate(r.list("links")))))
+                       for i, link in enumerate(r.list("links")))),
+                   tuple(read_safety(r.opt("safety"), MODULE_KEYS, r.where, StaleModuleError,
+                                     f"; {_REBUILD}").items()))
 
 
 def _control(k: _Read, nq: int, masters: tuple[MasterParams, ...]) -> ControlParams:

@@ -165,3 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     except DwdError as exc:
         print(f"dwd run: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # the loop raised: the session has freed and stopped everything
+        print(f"dwd run: the control loop failed: {exc!r}; every module FREE, motors stopped",
+              file=sys.stderr)
+        return 1

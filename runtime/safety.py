@@ -1,167 +1,295 @@
 """Fail safe: every fault the running robot can see sends the affected modules to FREE.
 
 Checked every tick, between the motors' feedback and the next commands, so a
-module freed here sends zero torque on the very next exchange:
+module freed here sends zero torque on the very next exchange. Thresholds are
+`SafetySettings` (motor_unit.yaml `safety:`, a module's own `safety:` over it):
 
-- a motor whose reply is missing for `missing_ticks` ticks in a row, that reports a fault
-  (type-2 fault bits, a type-21 report) or runs hotter than `max_temperature_c`: every module
-  using it;
-- the measured wire tension (motor torque / r) above f_max + `overtension_margin_n` for
-  `overtension_ticks` ticks: that module;
-- the estimator not converged, or its residual above `max_residual_m` (a wire that slipped
-  or broke: a length change no pose in the joint range explains — q̂ itself is held inside
-  the limits, so this is how an impossible pose shows), for `estimator_ticks`: that module;
-- a bus error (a send that failed, the adapter's error frames, bus-off): every module;
-- the QP unable to meet τ_ref for longer than `saturation_warn_s`: a warning, counted.
+- a motor with no reply for `missing_reply_ticks` ticks in a row, reporting a
+  fault (type-2 fault bits, a type-21 report), out of run mode (reset after its
+  canTimeout, a brown-out, a latched fault) or hotter than `max_temperature_c`:
+  every module using it;
+- a wire's measured tension (τ − J·dω/dt)/r (`runtime.safety_checks`) above
+  the module's f_max by `overtension_margin_n` for `overtension_ticks`: that module;
+- the estimator not converged, or its residual above `max_residual_m` (wire
+  lengths no pose explains: a wire slipped or broke), for `estimator_ticks`:
+  that module;
+- q̂ pinned at a joint limit while the wires put the pose beyond it by more
+  than `limit_margin` of the range (a pose no joint can take): that module;
+- a bus error that loses frames or stops the bus (bus-off, error-passive, a
+  receive overflow, `recv` failing, a send that failed): every module. The
+  driver goes on sending every tick (zero torque), and the operator is told
+  when the bus answers again. A plain error frame (the controller retransmits
+  the frame) is a warning, counted: what it costs shows as missing replies;
+- the QP leaving more than `saturation_unmet` of τ_ref unmet for
+  `saturation_warn_s` (position mode): a warning, counted.
 
 The monitor only decides; the modules' own state machines do the freeing (and
-say why), so a fault is exactly a FREE request with a reason.
+say why), so a fault is exactly a FREE request with a reason. Each answer is
+kept in `answers` with the tick its symptom first showed and the tick the
+module went FREE (the fault suite's figure).
 """
 
 from __future__ import annotations
 
+import logging
+from collections import deque
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from runtime.attached import AttachedModule
 from runtime.motors import events as ev
 from runtime.motors.events import TickResult
+from runtime.motors.protocol import MotorMode
 from runtime.notes import Level, Note, NoteSink
 from runtime.robot import Robot
+from runtime.safety_checks import TensionEstimate, beyond_limits, wire_tensions
+from runtime.safety_settings import SafetySettings, settings_from
 from runtime.states import Request, State
+
+log = logging.getLogger(__name__)
+
+#: bus errors after which every module goes FREE (a plain error frame only warns)
+FREEING_BUS_ERRORS = (ev.BusErrorKind.BUS_OFF, ev.BusErrorKind.ERROR_PASSIVE,
+                      ev.BusErrorKind.RX_OVERFLOW, ev.BusErrorKind.RECEIVE_FAILED)
+#: the limit check looks only where the residual is above this share of max_residual_m
+LIMIT_CHECK_FROM = 0.1
+ANSWERS_KEPT = 1000
 
 
 @dataclass(frozen=True, slots=True)
-class SafetySettings:
-    missing_ticks: int = 3
-    max_temperature_c: float = 90.0  # below the RS00's own cut-out: stop before it does
-    overtension_margin_n: float = 30.0
-    overtension_ticks: int = 5
-    estimator_ticks: int = 10
-    max_residual_m: float = 0.005
-    saturation_tau: float = 0.5  # |unmet torque| (N m or N) above which the QP is saturated
-    saturation_warn_s: float = 1.0
+class Answer:
+    """One fault answered: which module went FREE, why, and when (the monitor's tick count)."""
+
+    kind: str  # missing_reply, fault_bits, fault_report, motor_mode, temperature, overtension,
+    #            estimator, limits, bus_error
+    module: str
+    reason: str
+    seen_tick: int  # the first tick whose feedback showed the symptom
+    freed_tick: int  # the tick the module went FREE: the next commands to its motors are zero
+    t_s: float
+
+    @property
+    def ticks_to_free(self) -> int:
+        """Ticks from the first sign to FREE, both counted (1: freed in the tick it showed)."""
+        return self.freed_tick - self.seen_tick + 1
 
 
 @dataclass
-class _Counts:
-    overtension: dict[str, int] = field(default_factory=dict)
-    estimator: dict[str, int] = field(default_factory=dict)
-    saturated_since: dict[str, float] = field(default_factory=dict)
+class _Streak:
+    """Consecutive ticks a module's check has failed, and when it started."""
+
+    n: int = 0
+    since: int = 0
+
+    def hit(self, tick: int) -> int:
+        if self.n == 0:
+            self.since = tick
+        self.n += 1
+        return self.n
+
+    def clear(self) -> None:
+        self.n = 0
+
+
+@dataclass
+class _ModuleWatch:
+    settings: SafetySettings
+    overtension: _Streak = field(default_factory=_Streak)
+    estimator: _Streak = field(default_factory=_Streak)
+    saturated_since: float | None = None
 
 
 class SafetyMonitor:
-    """Per-tick fault checks for one robot; `faults` counts what it answered."""
+    """Per-tick fault checks for one robot; `faults` counts the modules it freed."""
 
     def __init__(self, robot: Robot, notes: NoteSink, settings: SafetySettings | None = None
                  ) -> None:
         self.robot, self.notes = robot, notes
-        self.settings = settings or SafetySettings()
-        self._n = _Counts()
+        unit = robot.unit
+        self.settings = settings or unit.safety
+        self.tension = TensionEstimate(len(unit.motors), unit.winding_radius_m,
+                                       unit.rotor_inertia_kg_m2)
+        self.tick = -1  # ticks checked so far, minus one: the current tick's index
         self.faults = 0  # modules sent to FREE by a fault
-        self.warnings = 0  # saturation warnings
+        self.warnings = 0  # saturation warnings and error frames
+        self.answers: deque[Answer] = deque(maxlen=ANSWERS_KEPT)
+        self._watch: dict[int, _ModuleWatch] = {}
+        self._bus_down_since: int | None = None
+
+    def watch(self, m: AttachedModule) -> _ModuleWatch:
+        """The module's counters and its settings (the motor-unit's, its own `safety:` over)."""
+        w = self._watch.get(id(m))
+        if w is None:
+            if len(self._watch) > 16:  # modules come and go: keep those attached now
+                on = {id(x) for x in self.robot.modules}
+                self._watch = {k: v for k, v in self._watch.items() if k in on}
+            w = self._watch[id(m)] = _ModuleWatch(settings_from(dict(m.body.safety),
+                                                                self.settings))
+        return w
 
     # ------------------------------------------------------------------ motors and bus
 
     def check_feedback(self, t_s: float, result: TickResult) -> None:
         """Before the modules step: the motors' and the bus's faults."""
-        s, robot = self.settings, self.robot
-        bus_error = next((e for e in result.events if _is_bus_error(e)), None)
-        if bus_error is not None:
-            self._free_all(t_s, f"bus error: {_describe(bus_error)}")
-        bad: dict[int, str] = {}
+        self.tick += 1
+        self.tension.update(t_s, result.feedback)
+        self._bus(t_s, result)
+        s, robot, tick = self.settings, self.robot, self.tick
+        bad: dict[int, tuple[str, str, int]] = {}  # motor index -> (kind, why, first tick)
+        for i, fb in enumerate(result.feedback):
+            if not fb.fresh:
+                # age counts ticks with no reply at all: a late reply (after a lost one, until
+                # the driver's ledger resynchronises) still shows the motor alive, a tick old
+                if fb.age_ticks >= s.missing_reply_ticks:
+                    bad[i] = ("missing_reply", f"no reply for {fb.age_ticks} ticks",
+                              tick - fb.age_ticks + 1)
+            elif fb.faults:  # the motor's own cut-out (it reports in the same reply)
+                bad[i] = ("fault_bits", f"fault bits {fb.faults!r}", tick)
+            elif fb.mode is not MotorMode.RUN:
+                bad[i] = ("motor_mode", f"left run mode ({fb.mode.name}: its canTimeout "
+                                        "fired, or it was reset)", tick)
+            elif fb.temperature_c > s.max_temperature_c:
+                bad[i] = ("temperature", f"{fb.temperature_c:.0f} °C over the "
+                                         f"{s.max_temperature_c:g} °C limit", tick)
         for e in result.events:
             if isinstance(e, ev.FaultReport) and e.fault_word:
-                bad[self._index(e.can_id)] = f"fault report {e.fault_word!r}"
-        for i, fb in enumerate(result.feedback):
-            # age counts ticks with no reply at all: a late reply (after a lost one, until the
-            # driver's ledger resynchronises) still shows the motor alive, a tick old
-            if not fb.fresh and fb.age_ticks >= s.missing_ticks:
-                bad.setdefault(i, f"no reply for {fb.age_ticks} ticks")
-            if fb.faults:
-                bad.setdefault(i, f"fault bits {fb.faults!r}")
-            if fb.temperature_c > s.max_temperature_c:
-                bad.setdefault(i, f"{fb.temperature_c:.0f} °C over the {s.max_temperature_c:g} "
-                                  "°C limit")
-        for i, why in bad.items():
+                bad.setdefault(self._index(e.can_id), ("fault_report",
+                                                       f"fault report {e.fault_word!r}", tick))
+        for i, (kind, why, since) in bad.items():
             name = robot.unit.motors[i].name
             for m in robot.modules:
-                if i in m.wiring.motor_index or i == m.bowden_motor:
-                    self._free(m, t_s, f"motor {name}: {why}")
+                if i in self._motors_of(m):
+                    self._free(m, t_s, kind, f"motor {name}: {why}", since)
+
+    def _motors_of(self, m: AttachedModule) -> tuple[int, ...]:
+        """The motors a module commands: its wires', and a bare arm's Bowden motor."""
+        if m is self.robot.arm and self.robot.ee is None and m.bowden_motor is not None:
+            return (*m.wiring.motor_index, m.bowden_motor)
+        return m.wiring.motor_index
 
     def _index(self, can_id: int) -> int:
         return next(i for i, m in enumerate(self.robot.unit.motors) if m.can_id == can_id)
 
+    def _bus(self, t_s: float, result: TickResult) -> None:
+        freeing = next((e for e in result.events if isinstance(e, ev.SendFailed) or (
+            isinstance(e, ev.BusError) and e.kind in FREEING_BUS_ERRORS)), None)
+        if freeing is not None:
+            if self._bus_down_since is None:
+                self._bus_down_since = self.tick
+                self.notes(Note(t_s, "bus", "bus_error",
+                                f"bus: {_describe(freeing)}; every module FREE, the driver "
+                                "keeps sending zero torque every tick", Level.ERROR))
+            for m in self.robot.modules:
+                self._free(m, t_s, "bus_error", f"bus error: {_describe(freeing)}", self.tick)
+            return
+        for e in result.events:
+            if isinstance(e, ev.BusError):  # a plain error frame: retransmitted, lost nothing
+                self.warnings += 1
+                self.notes(Note(t_s, "bus", "bus_warning", f"bus: {_describe(e)}", Level.WARN))
+        if self._bus_down_since is not None and result.all_fresh:
+            down = self.tick - self._bus_down_since
+            self._bus_down_since = None
+            self.notes(Note(t_s, "bus", "bus_back",
+                            f"bus: every motor answers again ({down} ticks after the error); "
+                            "attach the modules again to resume", Level.WARN))
+
     # ------------------------------------------------------------------ modules
 
     def check_modules(self, t_s: float, result: TickResult) -> None:
-        """After the modules stepped: tension, estimator and saturation."""
+        """After the modules stepped: tension, estimator, limits and saturation."""
         for m in self.robot.modules:
             if m.state is State.FREE:
                 continue
-            self._overtension(m, t_s, result)
-            if m.stepped and m.state is State.CONTROL:
-                self._estimator(m, t_s)
-                self._saturation(m, t_s)
+            w = self.watch(m)
+            self._overtension(m, w, t_s)
+            if m.stepped and (m.state is State.CONTROL or m.calibrated):
+                if self._estimator(m, w, t_s) or self._limits(m, w, t_s, result):
+                    continue
+                if m.state is State.CONTROL:
+                    self._saturation(m, w, t_s)
 
-    def _overtension(self, m: AttachedModule, t_s: float, result: TickResult) -> None:
-        s, w = self.settings, m.wiring
-        worst = max(abs(result.feedback[i].torque_nm) / w.radius_m - float(w.f_max_n[k])
-                    for k, i in enumerate(w.motor_index))
-        if worst > s.overtension_margin_n:
-            n = self._n.overtension.get(m.name, 0) + 1
-            self._n.overtension[m.name] = n
-            if n >= s.overtension_ticks:
-                self._free(m, t_s, f"measured tension {worst + float(w.f_max_n.max()):.0f} N "
-                                   f"over the {float(w.f_max_n.max()):g} N limit for {n} ticks")
-        else:
-            self._n.overtension[m.name] = 0
-
-    def _estimator(self, m: AttachedModule, t_s: float) -> None:
-        s, out = self.settings, m.control.out
-        residual = float(out.residual_m[0])
-        bad = out.converged[0] != 1.0 or residual > s.max_residual_m
-        n = self._n.estimator.get(m.name, 0) + 1 if bad else 0
-        self._n.estimator[m.name] = n
-        if n >= s.estimator_ticks:
-            what = (f"wire lengths no pose explains (residual {1000 * residual:.1f} mm > "
-                    f"{1000 * s.max_residual_m:g} mm: a wire slipped or broke?)"
-                    if residual > s.max_residual_m else "the estimator did not converge")
-            self._free(m, t_s, f"{what} for {n} ticks")
-
-    def _saturation(self, m: AttachedModule, t_s: float) -> None:
-        s = self.settings
-        unmet = float(abs(m.control.out.tau_unmet).max())
-        if unmet <= s.saturation_tau:
-            self._n.saturated_since.pop(m.name, None)
+    def _overtension(self, m: AttachedModule, w: _ModuleWatch, t_s: float) -> None:
+        s, wiring = w.settings, m.wiring
+        over = wire_tensions(self.tension, wiring.motor_index, wiring.sign) - wiring.f_max_n
+        if not (over == over).any():  # every reply missing: nothing measured, hold the count
             return
-        since = self._n.saturated_since.setdefault(m.name, t_s)
-        if t_s - since >= s.saturation_warn_s:
+        k = int(np.nanargmax(over))
+        if not over[k] > s.overtension_margin_n:
+            w.overtension.clear()
+            return
+        if w.overtension.hit(self.tick) >= s.overtension_ticks:
+            f_max = float(wiring.f_max_n[k])
+            self._free(m, t_s, "overtension",
+                       f"wire {m.body.wires[k].name} ({m.motor_names[k]}): measured "
+                       f"{over[k] + f_max:.0f} N over its {f_max:g} N limit for "
+                       f"{w.overtension.n} ticks", w.overtension.since)
+
+    def _estimator(self, m: AttachedModule, w: _ModuleWatch, t_s: float) -> bool:
+        s, out = w.settings, m.control.out
+        residual = float(out.residual_m[0])
+        if out.converged[0] == 1.0 and residual <= s.max_residual_m:
+            w.estimator.clear()
+            return False
+        if w.estimator.hit(self.tick) < s.estimator_ticks:
+            return False
+        what = (f"wire lengths no pose explains (residual {1000 * residual:.1f} mm > "
+                f"{1000 * s.max_residual_m:g} mm: a wire slipped or broke?)"
+                if residual > s.max_residual_m else "the estimator did not converge")
+        self._free(m, t_s, "estimator", f"{what} for {w.estimator.n} ticks", w.estimator.since)
+        return True
+
+    def _limits(self, m: AttachedModule, w: _ModuleWatch, t_s: float, result: TickResult
+                ) -> bool:
+        s = w.settings
+        if float(m.control.out.residual_m[0]) <= LIMIT_CHECK_FROM * s.max_residual_m:
+            return False
+        theta = np.array([result.feedback[i].position_rad for i in m.wiring.motor_index])
+        past = beyond_limits(m.control, theta)
+        if past is None or not past.max() > s.limit_margin:
+            return False
+        k = int(past.argmax())
+        master = m.body.masters[k]
+        self._free(m, t_s, "limits",
+                   f"q̂ held at {master.name}'s limit while the wires put it "
+                   f"{past[k] * (master.hi - master.lo):.3g} {master.unit} beyond (margin "
+                   f"{100 * s.limit_margin:g} % of the range): a wire slipped or a turn count "
+                   "was lost?", self.tick)
+        return True
+
+    def _saturation(self, m: AttachedModule, w: _ModuleWatch, t_s: float) -> None:
+        s, c = w.settings, m.control
+        unmet = float(abs(c.out.tau_unmet).max())
+        if unmet <= s.saturation_unmet or c.step.input("tension_mode")[0] == 1.0:
+            w.saturated_since = None
+            return
+        if w.saturated_since is None:
+            w.saturated_since = t_s
+        elif t_s - w.saturated_since >= s.saturation_warn_s:
             self.warnings += 1
-            self._n.saturated_since[m.name] = t_s  # warn again after another interval
+            w.saturated_since = t_s  # warn again after another interval
             self.notes(Note(t_s, m.name, "saturated",
                             f"{m.name}: the tensions cannot meet τ_ref (unmet {unmet:.2f}) for "
                             f"{s.saturation_warn_s:g} s", Level.WARN))
 
     # ------------------------------------------------------------------ freeing
 
-    def _free(self, m: AttachedModule, t_s: float, why: str) -> None:
+    def _free(self, m: AttachedModule, t_s: float, kind: str, why: str, since: int) -> None:
         if m.state is State.FREE:
             return
         self.faults += 1
         m.request(Request.FREE, t_s, self.notes, reason=why, fault=True)
         self.robot.scatter(m)
-        self._n.estimator[m.name] = self._n.overtension[m.name] = 0
-
-    def _free_all(self, t_s: float, why: str) -> None:
-        for m in self.robot.modules:
-            self._free(m, t_s, why)
-
-
-def _is_bus_error(e: object) -> bool:
-    return isinstance(e, ev.SendFailed) or type(e).__name__ in ("BusError", "BusOff",
-                                                                "ErrorFrame", "ReceiveFailed")
+        self.answers.append(Answer(kind, m.name, why, since, self.tick, t_s))
+        w = self.watch(m)
+        w.overtension.clear()
+        w.estimator.clear()
+        w.saturated_since = None
 
 
 def _describe(e: object) -> str:
-    return ", ".join(f"{k} {getattr(e, k)}" for k in getattr(e, "__slots__", ()) if
-                     not k.startswith("_")) or type(e).__name__
+    if isinstance(e, ev.SendFailed):
+        return f"a send to {e.name} failed ({e.error})"
+    if isinstance(e, ev.BusError):
+        return f"{e.kind}: {e.detail}"
+    return type(e).__name__

@@ -68,6 +68,10 @@ def run_script(opts: RunOptions, path: Path, sinks: list[NoteSink] | None = None
             except ScriptFailed as exc:
                 print(exc, file=sys.stderr)
                 session.close(reason="script failed")
+                if session.failure is not None:  # the line failed because the loop had died
+                    print(f"dwd run: the control loop failed: {session.failure!r}",
+                          file=sys.stderr)
+                    return 1
                 return 2
             if session.failure is not None:
                 print(f"dwd run: the control loop failed: {session.failure}", file=sys.stderr)

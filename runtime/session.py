@@ -129,7 +129,7 @@ class Session:
                     return True
                 if self.loop.t_s >= end - 1e-9:
                     return False
-                self.loop.tick()
+                self._tick_here()
         start = time.monotonic()
         while True:
             if self.at_boundary(condition):
@@ -139,12 +139,24 @@ class Session:
                 return False
             time.sleep(min(0.01, max(timeout_s / 100, 0.001)))
 
+    def _tick_here(self) -> None:
+        """One tick on the caller's thread (lock-step). A tick that raises leaves the robot
+        safe, as on the loop thread: every module FREE, `failure` set, and no further tick
+        (close sends zero torque and stop through the driver)."""
+        try:
+            self.loop.tick()
+        except Exception as exc:
+            self.failure = exc
+            log.error("control loop stopped: %r", exc)
+            self._emergency(f"control loop stopped: {exc!r}")
+            raise
+
     def wait_ticks(self, n: int = 1) -> None:
         """Let `n` whole ticks go out (e.g. so zero torque has been sent)."""
         target = self.at_boundary(lambda: self.loop.ticks) + n
         if self._thread is None:
             for _ in range(n):
-                self.loop.tick()
+                self._tick_here()
             return
         while self.at_boundary(lambda: self.loop.ticks) < target:
             time.sleep(self.loop.period_s)

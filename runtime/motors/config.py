@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from runtime.errors import ConfigError
 from runtime.motors.ranges import CAN_TIMEOUT_TICKS_PER_S, ModelRanges, ranges_for
+from runtime.safety_settings import UNIT_KEYS, SafetySettings, read_safety, settings_from
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,6 +48,8 @@ class MotorUnitConfig:
     reply_deadline_s: float = 0.003
     #: rotor and gear at the output shaft (kg m²); None in manifests built before it existed
     rotor_inertia_kg_m2: float | None = None
+    #: the fault reactions' thresholds for the whole robot (motor_unit.yaml `safety:`)
+    safety: SafetySettings = field(default_factory=SafetySettings)
 
     def motor_of_slot(self, slot: int) -> int | None:
         """Index of the motor behind a detacher slot, or None."""
@@ -114,8 +117,10 @@ class MotorUnitConfig:
             if not 0.0 < rotor < 1.0:
                 raise ConfigError(f"motor_unit params: rotor_inertia_kg_m2 {rotor} kg m² is "
                                   "not a motor's rotor")
+        safety = settings_from(read_safety(params.get("safety"), UNIT_KEYS,
+                                           "motor_unit params"))
         return cls(host_id, motors, can_timeout_ms, peak, rated, radius, f_min, f_max,
-                   tuple(slots), deadline_ms / 1000.0, rotor)
+                   tuple(slots), deadline_ms / 1000.0, rotor, safety)
 
 
 def _int(d: Mapping[str, Any], key: str, lo: int, hi: int, where: str = "") -> int:

@@ -39,7 +39,7 @@ from collections.abc import Sequence
 
 import can
 
-from runtime.errors import BusFault, MisuseError
+from runtime.errors import BusFault, ConfigError, MisuseError
 from runtime.motors import events as ev
 from runtime.motors import protocol as p
 from runtime.motors.bus import frame_to_message
@@ -139,6 +139,46 @@ class MotorUnitDriver(MotorUnitRequests):
         if bad:
             raise BusFault("motors did not enable: " + "; ".join(bad))
         log.info("motor-unit enabled: %s", ", ".join(m.cfg.name for m in self._motors))
+
+    def restart(self, names: Sequence[str]) -> None:
+        """Set up these motors again between ticks, as `start` does, clearing their faults.
+
+        For a motor that latched a fault or dropped out of run mode (its canTimeout, a power
+        cycle that also lost its RAM parameters and its turns): stop with clear-fault, run
+        mode, limits and canTimeout written again (to every motor: they are the same),
+        turns re-seeded from mechPos, enable. Only while no module drives them (FREE): the
+        requests wait for replies. Raises BusFault naming a motor that stays faulted.
+        """
+        if not self._started or self._closed:
+            raise MisuseError("restart: the motor-unit driver is not running")
+        motors = [m for m in self._motors if m.cfg.name in names]
+        unknown = sorted(set(names) - {m.cfg.name for m in motors})
+        if unknown:
+            raise ConfigError(f"restart: no motor named {', '.join(unknown)}")
+        host, cfg = self._host, self.config
+        self._request_all(lambda m: p.stop(m.cfg.can_id, host, clear_fault=True),
+                          "stop and clear faults", motors=motors)
+        self.write_param("run_mode", 0)
+        self.write_param("limit_torque", {m.cfg.name: m.cfg.torque_limit_nm for m in self._motors})
+        self.write_param("canTimeout", cfg.can_timeout_ms * CAN_TIMEOUT_TICKS_PER_S // 1000)
+        mech_pos = self.read_param("mechPos")
+        replies = self._request_all(lambda m: p.enable(m.cfg.can_id, host), "enable",
+                                    motors=motors)
+        bad = []
+        for m in motors:
+            fb = replies[m.cfg.can_id]
+            assert isinstance(fb, p.Feedback)
+            m.counter.reset()
+            position = m.counter.seed(fb.angle_rad, float(mech_pos[m.cfg.name]))
+            m.mode, m.faults = fb.mode, fb.faults
+            m.feedback = feedback_of(m, fb, position)
+            m.stale_ticks = 0
+            if fb.mode is not p.MotorMode.RUN or fb.faults:
+                bad.append(f"{m.cfg.name}: mode {fb.mode.name}, faults {p.flag_names(fb.faults)}")
+            m.ledger.write_off()
+        if bad:
+            raise BusFault("motors did not enable: " + "; ".join(bad))
+        log.info("restarted %s", ", ".join(names))
 
     def _reporting_off(self) -> None:
         """Active reporting (type 24) off: on old firmware its reports arrive as type 2 and

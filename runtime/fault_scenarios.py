@@ -1,0 +1,231 @@
+"""The fault-injection suite's scenarios: one per fault reaction, each with its injection.
+
+A scenario injects one fault into a running simulated robot (an arm and an
+end-effector in CONTROL) through the simulator's fault hooks, reached by duck
+typing on the bus object, as the session reaches `bus.world`: the runtime
+never imports the simulator. Hooks used: `bus.unit.motors[can_id].faults`
+(stop_replying, set_fault_bit, report_fault_word, overheat,
+temperature_offset_c, angle_offset_rad), `bus.unit.power_cycle`,
+`bus.adapter_faults` (recv_error, failed_sends), `bus.inject(msg)`, and the
+world's hands (`load_joint`, `release`, `slip_wire`, `break_wire`,
+`repair_wire`).
+
+`victim` says whom the fault concerns: "arm", "ee" (the end-effector) or
+"all"; `expect` the monitor's answer (`runtime.safety.Answer.kind`), or
+"warning" for a reaction that only warns, or "loop" for an exception in the
+loop. `clear` undoes the fault so that the robot can be made ready again
+(the soak).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import numpy as np
+
+from runtime.attached import AttachedModule
+from runtime.motors.events import TickResult
+from runtime.motors.protocol import FeedbackFault
+from runtime.session import Session
+
+#: a type-21 fault-word bit without a type-2 counterpart (the manual lists 8 and 9 as such)
+REPORT_ONLY_BIT = 1 << 8
+SLIP_M = 0.02  # a wire's anchor sliding 20 mm
+HOT_C = 70.0  # the reported winding temperature raised by this (ambient 25 °C + 70)
+
+
+class InjectedFault(RuntimeError):
+    """The exception the loop-exception scenario raises inside a tick."""
+
+
+@dataclass
+class Context:
+    """A running session with its arm and end-effector, and the simulator's hooks."""
+
+    session: Session
+    arm: AttachedModule
+    ee: AttachedModule
+
+    @property
+    def sim(self) -> Any:
+        """The simulated bus itself (under a CAN-logging wrapper, if any)."""
+        return getattr(self.session.bus, "wrapped", self.session.bus)
+
+    def module(self, victim: str) -> AttachedModule:
+        return self.arm if victim == "arm" else self.ee
+
+    def can_id(self, victim: str) -> int:
+        """The CAN id of the victim module's first motor."""
+        m = self.module(victim)
+        return self.session.robot.unit.motors[m.wiring.motor_index[0]].can_id
+
+    def hooks(self, victim: str) -> Any:
+        return self.sim.unit.motors[self.can_id(victim)].faults
+
+    def motor_name(self, victim: str) -> str:
+        return self.module(victim).motor_names[0]
+
+
+Action = Callable[[Context], None]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    victim: str  # arm | ee | all
+    expect: str  # Answer.kind, "warning" or "loop"
+    doc: str
+    inject: Action
+    clear: Action | None = None
+    prepare: Action | None = None  # before the injection (e.g. a pose to fault from)
+    motors_restart: bool = False  # the fault latched in the motor: restart it to recover
+
+    @property
+    def frees(self) -> bool:
+        return self.expect != "warning"
+
+
+def _set(victim: str, **values: Any) -> Action:
+    def act(c: Context) -> None:
+        hooks = c.hooks(victim)
+        for key, value in values.items():
+            setattr(hooks, key, value)
+    return act
+
+
+def _fault_bit(victim: str) -> Action:
+    return lambda c: c.hooks(victim).set_fault_bit(FeedbackFault.STALL_OVERLOAD)
+
+
+def _power_cycle(victim: str) -> Action:
+    return lambda c: c.sim.unit.power_cycle([c.can_id(victim)])
+
+
+def _bus_off(c: Context) -> None:
+    c.sim.inject(can.Message(arbitration_id=0x040, is_extended_id=False, is_error_frame=True,
+                             data=bytes(8)))
+
+
+def _network_down(c: Context) -> None:
+    c.sim.adapter_faults.recv_error = "Network is down"
+
+
+def _send_fails(c: Context) -> None:
+    c.sim.adapter_faults.failed_sends = len(c.session.robot.unit.motors)
+
+
+def _slip(c: Context) -> None:
+    c.session.world.slip_wire(c.arm.name, c.arm.body.wires[0].name, SLIP_M)
+
+
+def _break(c: Context) -> None:
+    c.session.world.break_wire(c.arm.name, c.arm.body.wires[0].name)
+
+
+def _repair(c: Context) -> None:
+    c.session.world.repair_wire(c.arm.name, c.arm.body.wires[0].name)
+
+
+def _mid_range(c: Context) -> None:
+    """The end-effector to the middle of its first master's range, settled."""
+    m = c.ee
+    q = (m.body.q_lo + m.body.q_hi) / 2
+    c.session.at_boundary(lambda: m.target(q, c.session.loop.t_s))
+    c.session.wait_until(lambda: m.settled, 5.0, "settled")
+
+
+def joint_load(c: Context, m: AttachedModule, stretch: bool, wire_force_n: float) -> None:
+    """Load every joint of `m`'s first master: `stretch` pulls against its wires (the
+    direction no wire tension resists less), else pushes the way the wires pull.
+
+    The load is the master torque that puts `wire_force_n` on the wire most
+    engaged with master 0 (G from the module's own length function at q̂),
+    shared by its joints; for a finger gripper each joint takes it whole.
+    """
+    q = m.control.out.q_hat.copy()
+    span = m.body.q_hi[0] - m.body.q_lo[0]
+    eps = np.zeros(len(q))
+    eps[0] = 1e-5 * span
+    g = (m.control.lengths(q + eps) - m.control.lengths(q - eps)) / (2 * eps[0])
+    k = int(np.abs(g).argmax())
+    # tensions act as τ = −Gᵀf: a load along +G[k] is what wire k must pull against
+    load = float(np.sign(g[k])) * wire_force_n * abs(float(g[k])) * (1 if stretch else -1)
+    truth = c.session.world.truth().modules[m.name]
+    joints = [j for j, master in zip(truth.names.joints, truth.names.joint_master,
+                                     strict=True) if master == 0]
+    for j in joints:
+        c.session.world.load_joint(m.name, j, load)
+
+
+def _overtension(c: Context) -> None:
+    f = float(c.ee.wiring.f_max_n[0]) + c.session.loop.safety.watch(c.ee).settings.\
+        overtension_margin_n
+    joint_load(c, c.ee, stretch=True, wire_force_n=3.0 * f)
+
+
+def _saturate(c: Context) -> None:
+    """Push the end-effector the way its wire pulls: a pull-only wire cannot hold it back."""
+    joint_load(c, c.ee, stretch=False, wire_force_n=float(c.ee.wiring.f_max_n[0]))
+
+
+def _release(c: Context) -> None:
+    c.session.world.release()
+
+
+def _raise_in_tick(c: Context) -> None:
+    def observer(t_s: float, result: TickResult) -> None:
+        c.session.loop.observers.remove(observer)
+        raise InjectedFault("an exception raised inside a tick (injected)")
+    c.session.loop.observers.append(observer)
+
+
+SCENARIOS: tuple[Scenario, ...] = (
+    Scenario("silent_arm_motor", "arm", "missing_reply",
+             "an arm motor stops replying (dead transmitter)", _set("arm", stop_replying=True),
+             _set("arm", stop_replying=False)),
+    Scenario("silent_ee_motor", "ee", "missing_reply",
+             "the end-effector's motor stops replying", _set("ee", stop_replying=True),
+             _set("ee", stop_replying=False)),
+    Scenario("fault_bit", "arm", "fault_bits", "an arm motor latches stall overload",
+             _fault_bit("arm"), motors_restart=True),
+    Scenario("fault_report", "ee", "fault_report",
+             "a type-21 report with a fault bit the type-2 reply cannot carry",
+             _set("ee", report_fault_word=REPORT_ONLY_BIT)),
+    Scenario("overheat_cutout", "ee", "temperature",
+             "the end-effector's motor overheats past its firmware's cut-out (the host's "
+             "lower limit answers first)",
+             _set("ee", overheat=True), _set("ee", overheat=False), motors_restart=True),
+    Scenario("hot_motor", "arm", "temperature",
+             f"an arm motor reports {HOT_C:g} K above its model: over the host's limit, "
+             "below the firmware's", _set("arm", temperature_offset_c=HOT_C),
+             _set("arm", temperature_offset_c=0.0)),
+    Scenario("motor_reset", "arm", "motor_mode",
+             "an arm motor power-cycles (brown-out): reset mode, RAM parameters and turns lost",
+             _power_cycle("arm"), motors_restart=True),
+    Scenario("overtension", "ee", "overtension",
+             "a hand pulls the end-effector open: its wire well over f_max", _overtension,
+             _release, prepare=_mid_range),
+    Scenario("wire_slip", "arm", "estimator",
+             f"an arm wire's anchor slides {SLIP_M * 1000:g} mm", _slip,
+             lambda c: c.session.world.slip_wire(c.arm.name, c.arm.body.wires[0].name, -SLIP_M)),
+    Scenario("wire_break", "arm", "estimator", "an arm wire breaks", _break, _repair),
+    Scenario("lost_turn", "ee", "limits",
+             "the end-effector motor's reading jumps a turn (encoder glitch): a pose beyond "
+             "the joint limits", _set("ee", angle_offset_rad=2 * math.pi),
+             _set("ee", angle_offset_rad=0.0)),
+    Scenario("bus_off", "all", "bus_error", "the CAN controller goes bus-off (error frame)",
+             _bus_off),
+    Scenario("network_down", "all", "bus_error", "the adapter's recv fails (network down)",
+             _network_down),
+    Scenario("send_failed", "all", "bus_error", "a tick's sends fail (transmit buffer full)",
+             _send_fails),
+    Scenario("loop_exception", "all", "loop", "an exception inside a tick", _raise_in_tick),
+    Scenario("saturation", "ee", "warning",
+             "a load pushes the end-effector the way its wire pulls: the QP cannot hold it",
+             _saturate, _release, prepare=_mid_range),
+)
+BY_NAME = {s.name: s for s in SCENARIOS}
