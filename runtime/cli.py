@@ -79,6 +79,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from runtime.bench_tracking import main as bench_tracking
 
         return bench_tracking(rest)
+    if args.what == "faults":
+        from runtime.bench_faults import main as bench_faults
+
+        return bench_faults(rest)
+    if args.what == "soak":
+        from runtime.bench_soak import main as bench_soak
+
+        return bench_soak(rest)
     return _tool("dwd_sim", ["bench", args.what, *rest])  # bus, sim: the simulator's own
 
 
@@ -132,9 +140,11 @@ def parser() -> argparse.ArgumentParser:
         "bench",
         help="benchmarks: compute (generated step vs CasADi VM), bus (one CAN tick), "
         "sim (simulator real-time factor), loop (the real-time control loop), tracking (the "
-        "paper's 225-target experiment against the simulator's truth)",
+        "paper's 225-target experiment against the simulator's truth), faults (every fault "
+        "reaction on the simulator), soak (the demo looped under random faults)",
     )
-    b.add_argument("what", choices=("compute", "bus", "sim", "loop", "tracking"))
+    b.add_argument("what", choices=("compute", "bus", "sim", "loop", "tracking", "faults",
+                                    "soak"))
     b.add_argument("rest", nargs=argparse.REMAINDER, help="options of that benchmark (--json, …)")
     b.set_defaults(func=cmd_bench)
     r = sub.add_parser("run", help="the operator's console (or --script FILE): attach, "

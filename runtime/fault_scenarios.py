@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import can
@@ -49,6 +49,8 @@ class Context:
     session: Session
     arm: AttachedModule
     ee: AttachedModule
+    problems: list[str] = field(default_factory=list)  # what a scenario's own checks found
+    figures: dict[str, float] = field(default_factory=dict)
 
     @property
     def sim(self) -> Any:
@@ -176,6 +178,33 @@ def _release(c: Context) -> None:
     c.session.world.release()
 
 
+def _host_goes_silent(c: Context) -> None:
+    """The host stops sending (it died): the motors' canTimeout must take them out alone.
+
+    Simulated time passes with no traffic at all, in the unit's own ticks, until every
+    motor is in reset mode applying nothing; then the host comes back (the next tick).
+    """
+    unit = c.sim.unit
+    timeout_s = c.session.robot.unit.can_timeout_ms / 1000.0
+    motors = list(unit.motors.values())
+    applying = [m for m in motors if any(m.law_terms()[:3])]
+    if not applying:
+        c.problems.append("no motor was applying torque before the host went silent")
+    waited = 0.0
+    while waited < 3.0 * timeout_s + 0.1:
+        unit.advance(unit.tick_s)
+        waited += unit.tick_s
+        if all(not any(m.law_terms()[:3]) and m.mode.name == "RESET" for m in motors):
+            break
+    c.figures["motors_off_after_s"] = round(waited, 4)
+    if waited > timeout_s + 2 * unit.tick_s + 1e-9:
+        c.problems.append(f"the motors were still applying torque {waited:.3f} s after the "
+                          f"host went silent (canTimeout {timeout_s:g} s)")
+    elif waited < timeout_s - 2 * unit.tick_s:
+        c.problems.append(f"the motors dropped out after {waited:.3f} s, before their "
+                          f"canTimeout of {timeout_s:g} s")
+
+
 def _raise_in_tick(c: Context) -> None:
     def observer(t_s: float, result: TickResult) -> None:
         c.session.loop.observers.remove(observer)
@@ -224,6 +253,9 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("send_failed", "all", "bus_error", "a tick's sends fail (transmit buffer full)",
              _send_fails),
     Scenario("loop_exception", "all", "loop", "an exception inside a tick", _raise_in_tick),
+    Scenario("host_silent", "all", "motor_mode",
+             "the host stops sending (dies): every motor's canTimeout takes it out by itself; "
+             "the host, back, frees everything", _host_goes_silent, motors_restart=True),
     Scenario("saturation", "ee", "warning",
              "a load pushes the end-effector the way its wire pulls: the QP cannot hold it",
              _saturate, _release, prepare=_mid_range),

@@ -90,6 +90,7 @@ class Outcome:
     ticks_from_injection: int | None = None
     frames_dropped: int = 0
     answered: list[str] = field(default_factory=list)  # "module: reason"
+    figures: dict[str, float] = field(default_factory=dict)  # a scenario's own measurements
     problems: list[str] = field(default_factory=list)
 
     def fail(self, why: str) -> None:
@@ -156,6 +157,8 @@ def _run(sc: Scenario, opts: RunOptions, arm: str, ee: str, out: Outcome,
         assert safety is not None
         t0, answers0, warnings0 = s.loop.ticks, len(safety.answers), safety.warnings
         sc.inject(c)
+        out.problems += c.problems
+        out.figures = c.figures
         try:
             if sc.expect == "loop":
                 _loop_exception(s, victims, t0, out, expected)

@@ -1,0 +1,58 @@
+"""The fault-injection suite: one scenario per fault reaction, on the simulator in lock-step.
+
+Every scenario (`runtime.fault_scenarios`) runs in a fresh session with an arm
+and an end-effector in CONTROL and is checked by `runtime.fault_suite`: the
+modules the fault concerns FREE within 3 ticks of its first sign, zero torque
+to their motors from the next tick on in the `--can-log` trace and stop last,
+no exception escaped, the other module kept running in CONTROL. Every module
+in morphologies/ is also faulted once (its motor falls silent).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from runtime.bench_faults import default_modules
+from runtime.fault_scenarios import SCENARIOS
+from runtime.fault_suite import MAX_TICKS_TO_FREE, run_scenario
+from runtime.module import CompiledModule
+from tests.conftest import ARMS, BODY_MODULES, GENERATED
+
+pytestmark = pytest.mark.usefixtures("generated")
+
+
+@pytest.fixture(scope="module")
+def pair(generated) -> tuple[str, str]:
+    return default_modules(generated)
+
+
+def _survived(o) -> None:
+    assert o.survived, f"{o.name}: " + "; ".join(o.problems)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda s: s.name)
+def test_a_fault_is_answered_within_three_ticks_with_zero_torque(scenario, pair, tmp_path):
+    arm, ee = pair
+    o = run_scenario(scenario, arm, ee, generated=GENERATED, workdir=tmp_path)
+    _survived(o)
+    if scenario.frees:
+        assert o.ticks_to_free is not None and 1 <= o.ticks_to_free <= MAX_TICKS_TO_FREE
+        assert o.answered or scenario.expect == "loop"
+    else:
+        assert o.ticks_to_free is None and not o.answered  # a warning frees nothing
+    if scenario.name == "host_silent":  # the motors' own canTimeout, set at start-up
+        with CompiledModule.load(GENERATED / "motor_unit") as unit:
+            timeout_s = unit.unit.can_timeout_ms / 1000
+        assert abs(o.figures["motors_off_after_s"] - timeout_s) <= 0.005
+
+
+@pytest.mark.parametrize("module", BODY_MODULES)
+def test_every_module_is_freed_when_its_motor_falls_silent(module, pair, tmp_path):
+    arm, ee = pair
+    if module in ARMS:
+        o = run_scenario("silent_arm_motor", module, ee, generated=GENERATED, workdir=tmp_path)
+    else:
+        o = run_scenario("silent_ee_motor", arm, module, generated=GENERATED, workdir=tmp_path)
+    _survived(o)
+    assert o.ticks_to_free == 3  # missing_reply_ticks: the third silent tick frees it
+    assert module in o.answered[0]
