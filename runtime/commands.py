@@ -22,6 +22,7 @@ from runtime.session import Session
 from runtime.states import Request, State
 
 _LEVEL = re.compile(r"L\d+")
+MAX_WORD = 64  # the longest word a command line may hold (module names are at most 64)
 
 
 class UsageError(DwdError):
@@ -250,7 +251,7 @@ def do_width(s: Session, args: list[str]) -> str:
 
 
 def do_wait(s: Session, args: list[str]) -> str:
-    if len(args) == 1:
+    if len(args) == 1 and args[0] not in ("engaged", "settled", "state"):
         seconds = _number(args[0], "wait seconds")
         if seconds < 0:
             raise UsageError("wait needs seconds ≥ 0")
@@ -343,6 +344,10 @@ def execute(s: Session, line: str) -> str | None:
     words = line.split("#", 1)[0].split()
     if not words:
         return None
+    long = next((w for w in words if len(w) > MAX_WORD), None)
+    if long is not None:  # bounds every reply that quotes a word back
+        raise UsageError(f"a word of {len(long)} characters ({long[:20]!r}…); names and numbers "
+                         f"are at most {MAX_WORD}")
     cmd = COMMANDS.get(words[0])
     if cmd is None:
         raise UsageError(f"unknown command {words[0]!r}; type help (commands: "

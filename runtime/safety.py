@@ -55,6 +55,7 @@ FREEING_BUS_ERRORS = (ev.BusErrorKind.BUS_OFF, ev.BusErrorKind.ERROR_PASSIVE,
 #: the limit check looks only where the residual is above this share of max_residual_m
 LIMIT_CHECK_FROM = 0.1
 ANSWERS_KEPT = 1000
+STRAY_NOTE_S = 1.0  # stray frames are noted at most this often
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,6 +117,9 @@ class SafetyMonitor:
         self.answers: deque[Answer] = deque(maxlen=ANSWERS_KEPT)
         self._watch: dict[int, _ModuleWatch] = {}
         self._bus_down_since: int | None = None
+        self.strays = 0  # frames dropped or ignored, as noted to the operator
+        self._stray = [0, 0]  # malformed, unknown since the last note
+        self._stray_noted_s = -STRAY_NOTE_S
 
     def watch(self, m: AttachedModule) -> _ModuleWatch:
         """The module's counters and its settings (the motor-unit's, its own `safety:` over)."""
@@ -187,12 +191,29 @@ class SafetyMonitor:
             if isinstance(e, ev.BusError):  # a plain error frame: retransmitted, lost nothing
                 self.warnings += 1
                 self.notes(Note(t_s, "bus", "bus_warning", f"bus: {_describe(e)}", Level.WARN))
+        self._strangers(t_s, result)
         if self._bus_down_since is not None and result.all_fresh:
             down = self.tick - self._bus_down_since
             self._bus_down_since = None
             self.notes(Note(t_s, "bus", "bus_back",
                             f"bus: every motor answers again ({down} ticks after the error); "
                             "attach the modules again to resume", Level.WARN))
+
+    def _strangers(self, t_s: float, result: TickResult) -> None:
+        """Frames that are not a motor's reply (malformed, an unknown id, a type we never ask
+        for) are dropped by the driver; the operator hears of them, at most once a second."""
+        unknown = sum(isinstance(e, ev.UnknownId) for e in result.events)
+        if unknown or result.dropped_frames:
+            self._stray[0] += result.dropped_frames
+            self._stray[1] += unknown
+        if self._stray == [0, 0] or t_s < self._stray_noted_s + STRAY_NOTE_S:
+            return
+        dropped, unknown = self._stray
+        self._stray, self._stray_noted_s = [0, 0], t_s
+        self.strays += dropped + unknown
+        self.notes(Note(t_s, "bus", "stray_frames",
+                        f"bus: {dropped} malformed frame(s) dropped, {unknown} from unknown ids "
+                        "or of unexpected types ignored; control goes on", Level.WARN))
 
     # ------------------------------------------------------------------ modules
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from runtime.errors import ConfigError
@@ -174,6 +174,7 @@ def example_params(**overrides: Any) -> dict[str, Any]:
         "slots": [{"slot": 0, "motor": "m1"}, {"slot": 1, "motor": "m2"},
                   {"slot": 2, "motor": "m3"}, {"slot": 3, "motor": "m4"},
                   {"slot": 4, "motor": None}, {"slot": 5, "motor": None}],
+        "safety": asdict(SafetySettings()),  # the YAML states the defaults
     }
     params.update(overrides)
     return params

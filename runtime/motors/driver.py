@@ -394,7 +394,11 @@ class MotorUnitDriver(MotorUnitRequests):
                 m.late_data = True
             return False
         if ctype == p.CommType.READ_PARAM:  # a probe's or a finished read's reply
-            self.stats.lost_replies += m.ledger.answer(READ)[1]
+            owed, lost = m.ledger.answer(READ)
+            self.stats.lost_replies += lost
+            if owed is None:  # it answers no read of ours: a stranger
+                self.stats.unknown_frames += 1
+                events.append(ev.UnknownId(msg.arbitration_id))
             return False
         if ctype == p.CommType.FAULT_REPORT:
             report = p.decode_reply(msg, m.cfg.ranges)
