@@ -18,6 +18,7 @@ import numpy as np
 
 from runtime.attached import AttachedModule
 from runtime.errors import DwdError, RefusedCommand
+from runtime.notes import Level
 from runtime.session import Session
 from runtime.states import Request, State
 
@@ -344,12 +345,26 @@ def execute(s: Session, line: str) -> str | None:
     words = line.split("#", 1)[0].split()
     if not words:
         return None
-    long = next((w for w in words if len(w) > MAX_WORD), None)
-    if long is not None:  # bounds every reply that quotes a word back
-        raise UsageError(f"a word of {len(long)} characters ({long[:20]!r}…); names and numbers "
-                         f"are at most {MAX_WORD}")
-    cmd = COMMANDS.get(words[0])
-    if cmd is None:
-        raise UsageError(f"unknown command {words[0]!r}; type help (commands: "
-                         f"{', '.join(COMMANDS)})")
-    return cmd.run(s, words[1:])
+    text = " ".join(words)
+    if len(text) > 120:  # the session's log keeps a line, not a page
+        text = text[:120] + "…"
+    if words[0] not in _QUIET:
+        s.at_boundary(lambda: s.say("operator", "command", f"> {text}"))
+    try:
+        long = next((w for w in words if len(w) > MAX_WORD), None)
+        if long is not None:  # bounds every reply that quotes a word back
+            raise UsageError(f"a word of {len(long)} characters ({long[:20]!r}…); names and "
+                             f"numbers are at most {MAX_WORD}")
+        cmd = COMMANDS.get(words[0])
+        if cmd is None:
+            raise UsageError(f"unknown command {words[0]!r}; type help (commands: "
+                             f"{', '.join(COMMANDS)})")
+        return cmd.run(s, words[1:])
+    except DwdError as exc:
+        why = f"refused: {text}: {exc}"
+        s.at_boundary(lambda: s.say("operator", "refused", why, Level.WARN))
+        raise
+
+
+#: Commands that only read: not worth a line in the session's log each time.
+_QUIET = {"help", "status", "modules"}

@@ -75,8 +75,8 @@ def test_bad_motor_unit_values_are_refused_with_their_key(tmp_path, extra, words
 
 
 def test_a_module_cannot_set_the_motors_thresholds(tmp_path):
-    with pytest.raises(SpecError, match="missing_reply_ticks: a threshold of the motors or "
-                                        "the bus.*motor_unit.yaml"):
+    with pytest.raises(SpecError, match=r"missing_reply_ticks: a threshold of the motors or "
+                                        r"the bus.*motor_unit.yaml"):
         load(_with(tmp_path, BODY_MODULES[0], "safety: {missing_reply_ticks: 2}"))
     assert "missing_reply_ticks" not in MODULE_KEYS
 
@@ -95,6 +95,6 @@ def test_a_damaged_manifest_is_refused(safety, words):
 def test_a_damaged_module_manifest_says_rebuild(generated):
     manifest = json.loads((generated / BODY_MODULES[0] / "manifest.json").read_text())
     params = {**manifest["params"], "safety": {"missing_reply_ticks": 2}}
-    with pytest.raises(StaleModuleError, match="safety.missing_reply_ticks: unknown key.*make "
-                                               "generate"):
+    with pytest.raises(StaleModuleError, match=r"safety.missing_reply_ticks: unknown key.*make "
+                                               r"generate"):
         BodyParams.from_params(params, manifest["kind"])
