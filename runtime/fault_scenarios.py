@@ -10,16 +10,19 @@ temperature_offset_c, angle_offset_rad), `bus.unit.power_cycle`,
 world's hands (`load_joint`, `release`, `slip_wire`, `break_wire`,
 `repair_wire`).
 
-`victim` says whom the fault concerns: "arm", "ee" (the end-effector) or
-"all"; `expect` the monitor's answer (`runtime.safety.Answer.kind`), or
-"warning" for a reaction that only warns, or "loop" for an exception in the
-loop. `clear` undoes the fault so that the robot can be made ready again
-(the soak).
+`victim` says whom the fault concerns: "arm", "ee" (the end-effector), "all"
+or "none" (a fault of the recording); `expect` the monitor's answer
+(`runtime.safety.Answer.kind`), or "warning" for a reaction that only warns,
+"loop" for an exception in the loop, "recording" for the recorder failing.
+`clear` undoes the fault so that the robot can be made ready again (the soak).
 """
 
 from __future__ import annotations
 
 import math
+import os
+import resource
+import signal
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -36,6 +39,7 @@ from runtime.session import Session
 REPORT_ONLY_BIT = 1 << 8
 SLIP_M = 0.02  # a wire's anchor sliding 20 mm
 HOT_C = 70.0  # the reported winding temperature raised by this (ambient 25 °C + 70)
+DISK_LEFT_BYTES = 64 * 1024  # what the full disk still takes after the fault
 
 
 class InjectedFault(RuntimeError):
@@ -88,7 +92,7 @@ class Scenario:
 
     @property
     def frees(self) -> bool:
-        return self.expect != "warning"
+        return self.expect not in ("warning", "recording")
 
 
 def _set(victim: str, **values: Any) -> Action:
@@ -178,6 +182,30 @@ def _release(c: Context) -> None:
     c.session.world.release()
 
 
+def _writer(c: Context) -> Any:
+    rec = c.session.recording
+    if rec is None:
+        raise RuntimeError("this scenario needs a recorded session")
+    return rec.rec
+
+
+def _kill_writer(c: Context) -> None:
+    """The recorder's writer process dies (killed, out of memory)."""
+    rec = _writer(c)
+    c.figures["ticks_before_fault"] = float(rec.stats.ticks)
+    os.kill(rec.writer_pid, signal.SIGKILL)
+
+
+def _fill_disk(c: Context) -> None:
+    """The disk fills up: the writer may grow the file by a few blocks more, then it cannot
+    (a file-size limit on the writer process: its next write past it ends it mid-block)."""
+    rec = _writer(c)
+    c.figures["ticks_before_fault"] = float(rec.stats.ticks)
+    size = rec.path.stat().st_size if rec.path.exists() else 0
+    limit = size + DISK_LEFT_BYTES
+    resource.prlimit(rec.writer_pid, resource.RLIMIT_FSIZE, (limit, limit))
+
+
 def _host_goes_silent(c: Context) -> None:
     """The host stops sending (it died): the motors' canTimeout must take them out alone.
 
@@ -256,6 +284,12 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("host_silent", "all", "motor_mode",
              "the host stops sending (dies): every motor's canTimeout takes it out by itself; "
              "the host, back, frees everything", _host_goes_silent, motors_restart=True),
+    Scenario("recorder_killed", "none", "recording",
+             "the recorder's writer process is killed: control goes on, one warning, the file "
+             "keeps what was written", _kill_writer),
+    Scenario("disk_full", "none", "recording",
+             "the disk fills up under the recording: control goes on, one warning, the file "
+             "reads back up to where it stopped", _fill_disk),
     Scenario("saturation", "ee", "warning",
              "a load pushes the end-effector the way its wire pulls: the QP cannot hold it",
              _saturate, _release, prepare=_mid_range),

@@ -23,6 +23,7 @@ failed is not in the trace and is counted out).
 
 from __future__ import annotations
 
+import logging
 import tempfile
 from dataclasses import dataclass, field
 from importlib import resources
@@ -31,6 +32,7 @@ from pathlib import Path
 import can
 
 from runtime.commands import execute
+from runtime.fault_readback import read_back
 from runtime.fault_scenarios import BY_NAME, Context, InjectedFault, Scenario
 from runtime.motors import events as ev
 from runtime.motors import protocol as p
@@ -42,6 +44,10 @@ from runtime.states import State
 MAX_TICKS_TO_FREE = 3  # the issue's figure
 ANSWER_S = 2.0  # the longest a fault may take to be answered (sim time)
 AFTER_S = 0.3  # ticks after the answer: the other module keeps running, zeros keep going out
+RECORDER_S = 1.0  # sim time run on after the recorder noticed its writer had gone
+NOTICE_S = 60.0  # sim time within which it must notice (a full disk: the writer's flush
+#                  times out after 5 s of wall time)
+KEPT_SLACK_TICKS = 1024  # a failed writer loses at most the block it held (block_rows)
 SIM_CONFIG = "fault_sim.yaml"  # features that engage within a sixth of a turn: quick set-ups
 
 
@@ -54,12 +60,12 @@ def ready(s: Session, name: str) -> None:
 
 @dataclass
 class Tracker:
-    """A tick observer: how the other module ran, sends that failed, frames dropped."""
+    """A tick observer: how the modules that must keep running ran, failed sends, drops."""
 
     session: Session
-    other: str | None
+    watched: list[str]  # modules that must stay in CONTROL, stepping and converged
     ticks: int = 0
-    other_ok: int = 0
+    ok: dict[str, int] = field(default_factory=dict)
     failed_sends: dict[str, list[int]] = field(default_factory=dict)  # motor -> ticks
     dropped: int = 0
 
@@ -70,12 +76,16 @@ class Tracker:
         for e in result.events:
             if isinstance(e, ev.SendFailed):
                 self.failed_sends.setdefault(e.name, []).append(tick)
-        if self.other is None:
-            return
-        m = next((x for x in self.session.robot.modules if x.name == self.other), None)
-        if m is not None and m.state is State.CONTROL and m.stepped and (
-                m.control.out.converged[0] == 1.0):
-            self.other_ok += 1
+        for m in self.session.robot.modules:
+            if m.name in self.watched and m.state is State.CONTROL and m.stepped and (
+                    m.control.out.converged[0] == 1.0):
+                self.ok[m.name] = self.ok.get(m.name, 0) + 1
+
+    def check(self, out: Outcome) -> None:
+        for name in self.watched:
+            if self.ok.get(name, 0) != self.ticks:
+                out.fail(f"{name} ran in CONTROL on {self.ok.get(name, 0)} of the "
+                         f"{self.ticks} ticks after the injection")
 
 
 @dataclass
@@ -91,6 +101,7 @@ class Outcome:
     frames_dropped: int = 0
     answered: list[str] = field(default_factory=list)  # "module: reason"
     figures: dict[str, float] = field(default_factory=dict)  # a scenario's own measurements
+    recorded_ticks: int | None = None  # rows the .rrd read back holds (None: not recorded)
     problems: list[str] = field(default_factory=list)
 
     def fail(self, why: str) -> None:
@@ -109,6 +120,9 @@ class Expected:
     zero_from: dict[str, int] = field(default_factory=dict)
     motors: dict[int, tuple[str, object]] = field(default_factory=dict)  # can id -> name, ranges
     failed_sends: dict[str, list[int]] = field(default_factory=dict)
+    observed: list[int] = field(default_factory=lambda: [0])  # ticks the recorder observed
+    partial_from: int | None = None  # the recorder failed after this many ticks: a prefix
+    logged: list[str] = field(default_factory=list)  # what the text log must hold
 
     def zeros(self, victims: list, tick: int) -> None:
         """The victims' motors carry zero torque from the tick after `tick` on."""
@@ -118,16 +132,17 @@ class Expected:
 
 
 def run_scenario(scenario: Scenario | str, arm: str, ee: str, *, generated: Path,
-                 workdir: Path | None = None, seed: int = 0,
-                 rate_hz: float = 500.0) -> Outcome:
+                 workdir: Path | None = None, seed: int = 0, rate_hz: float = 500.0,
+                 record: bool = True) -> Outcome:
     """Inject one fault into a ready arm + end-effector and check the answer (see above)."""
     sc = BY_NAME[scenario] if isinstance(scenario, str) else scenario
     out = Outcome(sc.name, sc.doc, sc.expect)
     with tempfile.TemporaryDirectory(prefix="dwd-fault-") as tmp:
         folder = Path(workdir or tmp)
         log = folder / f"{sc.name}.log"
+        rrd = folder / f"{sc.name}.rrd" if record else None
         opts = RunOptions(bus="sim", rate_hz=rate_hz, can_log=log, generated=generated,
-                          seed=seed, sim_config=fault_sim_config())
+                          seed=seed, sim_config=fault_sim_config(), record=rrd)
         expected = Expected()
         try:
             _run(sc, opts, arm, ee, out, expected)
@@ -135,6 +150,8 @@ def run_scenario(scenario: Scenario | str, arm: str, ee: str, *, generated: Path
             out.fail(f"exception escaped: {exc!r}")
         if log.is_file() and expected.motors:
             check_trace(log, expected, out)
+        if rrd is not None:
+            check_recording(rrd, expected, out)
     out.survived = not out.problems
     return out
 
@@ -142,6 +159,8 @@ def run_scenario(scenario: Scenario | str, arm: str, ee: str, *, generated: Path
 def _run(sc: Scenario, opts: RunOptions, arm: str, ee: str, out: Outcome,
          expected: Expected) -> None:
     with open_session(opts, []) as s:
+        s.loop.observers.append(lambda t_s, r: expected.observed.__setitem__(
+            0, expected.observed[0] + 1))  # beside the recorder's own: every tick it saw
         ready(s, arm)
         ready(s, ee)
         c = Context(s, s.robot.get(arm), s.robot.get(ee))
@@ -149,9 +168,12 @@ def _run(sc: Scenario, opts: RunOptions, arm: str, ee: str, out: Outcome,
         if sc.prepare is not None:
             sc.prepare(c)
         s.advance(0.1)
-        victims = [c.arm, c.ee] if sc.victim == "all" else [c.module(sc.victim)]
-        other = None if sc.victim == "all" else (c.ee if sc.victim == "arm" else c.arm)
-        tracker = Tracker(s, other.name if other is not None and sc.frees else None)
+        victims = {"all": [c.arm, c.ee], "none": []}.get(sc.victim) or [c.module(sc.victim)]
+        other = None if sc.victim in ("all", "none") else (
+            c.ee if sc.victim == "arm" else c.arm)
+        watched = [c.arm.name, c.ee.name] if sc.victim == "none" else (
+            [other.name] if other is not None and sc.frees else [])
+        tracker = Tracker(s, watched)
         s.loop.observers.append(tracker)
         safety = s.loop.safety
         assert safety is not None
@@ -162,8 +184,11 @@ def _run(sc: Scenario, opts: RunOptions, arm: str, ee: str, out: Outcome,
         try:
             if sc.expect == "loop":
                 _loop_exception(s, victims, t0, out, expected)
-                return
-            _answered(s, sc, victims, other, tracker, t0, answers0, warnings0, out, expected)
+            elif sc.expect == "recording":
+                _recording_fault(s, tracker, answers0, out, expected)
+            else:
+                _answered(s, sc, victims, other, tracker, t0, answers0, warnings0, out,
+                          expected)
         finally:
             expected.failed_sends = tracker.failed_sends
             out.frames_dropped = tracker.dropped
@@ -180,6 +205,8 @@ def _answered(s: Session, sc: Scenario, victims: list, other, tracker: Tracker, 
     s.advance(AFTER_S)
     answers = list(safety.answers)[answers0:]
     out.answered = [f"{a.module}: {a.reason}" for a in answers]
+    expected.logged += [a.reason for a in answers] or (
+        ["cannot meet τ_ref"] if not sc.frees else [])
     if not sc.frees:
         if answers:
             out.fail(f"a warning-only fault freed {', '.join(a.module for a in answers)}")
@@ -200,9 +227,42 @@ def _answered(s: Session, sc: Scenario, victims: list, other, tracker: Tracker, 
     for a in answers:
         if a.module not in {v.name for v in victims}:
             out.fail(f"{a.module} was freed too ({a.reason})")
-    if other is not None and tracker.other_ok != tracker.ticks:
-        out.fail(f"{other.name} ran in CONTROL on {tracker.other_ok} of the "
-                 f"{tracker.ticks} ticks after the injection")
+    tracker.check(out)
+
+
+def _recording_fault(s: Session, tracker: Tracker, answers0: int, out: Outcome,
+                     expected: Expected) -> None:
+    """The recorder fails: control goes on untouched, the operator gets one warning."""
+    warnings = _Warnings()
+    logging.getLogger("runtime").addHandler(warnings)
+    rec = s.recording.rec
+    try:
+        s.wait_until(lambda: rec.stats.writer_died, NOTICE_S, "the writer gone")
+        s.advance(RECORDER_S)
+    finally:
+        logging.getLogger("runtime").removeHandler(warnings)
+    safety = s.loop.safety
+    assert safety is not None
+    if list(safety.answers)[answers0:]:
+        out.fail("a recorder fault freed a module")
+    tracker.check(out)
+    died = rec.stats.writer_died
+    if not died:
+        out.fail("the recorder did not notice its writer had gone")
+    said = [r for r in warnings.records if "recorder" in r]
+    if len(said) != 1:
+        out.fail(f"{len(said)} recorder warnings while running (one expected): {said}")
+    out.answered = said
+    expected.partial_from = int(out.figures.get("ticks_before_fault", 0))
+
+
+class _Warnings(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.records: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record.getMessage())
 
 
 def _loop_exception(s: Session, victims: list, t0: int, out: Outcome,
@@ -219,6 +279,7 @@ def _loop_exception(s: Session, victims: list, t0: int, out: Outcome,
         out.fail(f"the session did not record the loop's failure ({s.failure!r})")
     if not all(v.state is State.FREE for v in victims):
         out.fail("not every module FREE after the loop failed")
+    expected.logged.append("control loop stopped")
     raised = s.loop.ticks  # the tick that raised: counted after its observers, so not yet
     out.ticks_to_free = 1
     out.ticks_from_injection = raised - t0 + 1
@@ -257,6 +318,26 @@ def check_trace(log: Path, expected: Expected, out: Outcome) -> None:
         if bad:
             out.fail(f"{name}: {len(bad)} non-zero commands after FREE (first "
                      f"{after[bad[0]]} at tick {tick + bad[0]})")
+
+
+def check_recording(rrd: Path, expected: Expected, out: Outcome) -> None:
+    """The `.rrd` reads back whole: a row for every tick observed, the fault in the text log."""
+    back = read_back(rrd)
+    out.recorded_ticks = back.ticks
+    if back.error is not None:
+        out.fail(f"the recording does not read back: {back.error}")
+        return
+    if expected.partial_from is not None:  # what was written before the fault is kept
+        kept = expected.partial_from - KEPT_SLACK_TICKS
+        if not kept <= back.ticks <= expected.observed[0]:
+            out.fail(f"the recording kept {back.ticks} ticks; the writer had been handed "
+                     f"about {expected.partial_from} before it failed")
+        out.figures["recorded_ticks"] = float(back.ticks)
+    elif back.ticks != expected.observed[0]:
+        out.fail(f"the recording holds {back.ticks} of the {expected.observed[0]} ticks")
+    for text in expected.logged:
+        if not back.logged(text):
+            out.fail(f"the text log lacks {text!r}")
 
 
 def scenarios_for(names: list[str] | None) -> list[Scenario]:

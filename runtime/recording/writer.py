@@ -41,6 +41,10 @@ SCALAR_META = {"rerun:kind": "data", "rerun:archetype": "rerun.archetypes.Scalar
                 "rerun:component_type": "rerun.components.Scalar"}
 
 
+#: a block's flush takes milliseconds; one that takes this long is a sink that stopped
+FLUSH_TIMEOUT_S = 5.0
+
+
 class _Stop(Exception):
     """SIGTERM: finish the file with what was received."""
 
@@ -55,8 +59,10 @@ class Writer:
     """Turns the control side's messages into rerun calls on one recording stream."""
 
     def __init__(self, rec: rr.RecordingStream, timeline: str, slots: tp.SlotFile | None,
-                 ret_fd: int) -> None:
+                 ret_fd: int, path: str | None = None) -> None:
         self.rec, self.timeline, self.slots, self.ret_fd = rec, timeline, slots, ret_fd
+        self.path = path
+        self._sizes = [0, 0]  # the file's size after the last two blocks
         self._schemas: dict[int, _Schema] = {}
         self._styled: set[str] = set()
         self._strips: dict[str, tuple] = {}
@@ -109,8 +115,35 @@ class Writer:
         arrays = [pa.array(ns.view("timedelta64[ns]"), pa.duration("ns"))]
         arrays += [pa.array(c) for c in columns]
         self.rec.send_record_batch(pa.RecordBatch.from_arrays(arrays, schema=schema.arrow))
-        self.rec.flush()
+        try:
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as e:  # the file sink stopped after a failed write, or hangs
+            self._give_up(str(e))
+        self._check_written()
         release()  # the block is in the file: its slot goes back (and says so)
+
+    def _check_written(self) -> None:
+        """A flushed block always grows the file. rerun's file sink only logs a failed write
+        (disk full, a file-size limit) and drops the rest, leaving a torn last frame that
+        makes the whole file unreadable: so when a block did not grow the file, cut it back
+        to the end of the block before the last one that did (every write after a torn one
+        fails, so that one is whole) and stop, which the control side sees at once."""
+        if self.path is None:
+            return
+        size = os.path.getsize(self.path)
+        if size > self._sizes[-1]:
+            self._sizes = [self._sizes[-1], size]
+            return
+        self._give_up("a flushed block did not reach the file")
+
+    def _give_up(self, why: str) -> None:
+        keep = self._sizes[0]
+        if self.path is not None:
+            with open(self.path, "r+b") as f:
+                f.truncate(keep)
+        log.error("cannot write %s (%s; disk full?): the file ends at %d bytes, its last "
+                  "whole block; the recording stops here", self.path, why, keep)
+        os._exit(3)  # rerun's own shut-down would try to write again
 
     def _item(self, item: tuple) -> None:
         what, t_s, path = item[0], item[1], item[2]
@@ -197,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.recording_name:
         rec.send_recording_name(args.recording_name)
     os.write(args.ret_fd, bytes([tp.READY]))
-    writer = Writer(rec, args.timeline, slots, args.ret_fd)
+    writer = Writer(rec, args.timeline, slots, args.ret_fd, args.path)
     try:
         with os.fdopen(args.cmd_fd, "rb", buffering=1 << 20) as stream:
             for kind, payload in read_messages(stream):
@@ -206,7 +239,10 @@ def main(argv: list[str] | None = None) -> int:
         log.warning("SIGTERM: finishing %s with what was received", args.path)
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # let the file be finished
-        rec.flush()
+        try:
+            rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as e:
+            writer._give_up(str(e))
         rec.disconnect()
     return 0
 
