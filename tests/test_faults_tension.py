@@ -1,0 +1,56 @@
+"""The over-tension check measures the wire, not the command: (τ − J·dω/dt)/r against the
+simulator's true tension, while τ/r alone (what a torque-mode RS00 reports) stays at f_max."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from runtime.bench_faults import default_modules
+from runtime.fault_scenarios import Context, joint_load
+from runtime.fault_suite import fault_sim_config, ready
+from runtime.run import RunOptions, open_session
+from runtime.states import State
+from tests.conftest import END_EFFECTORS, GENERATED
+
+pytestmark = pytest.mark.usefixtures("generated")
+
+
+@pytest.mark.parametrize("ee", END_EFFECTORS)
+def test_measured_tension_follows_the_true_one_past_the_motors_limit(ee, generated):
+    arm, _ = default_modules(generated)
+    with open_session(RunOptions(bus="sim", generated=GENERATED,
+                                 sim_config=fault_sim_config()), []) as s:
+        ready(s, arm)
+        ready(s, ee)
+        m = s.robot.get(ee)
+        q = (m.body.q_lo + m.body.q_hi) / 2
+        s.at_boundary(lambda: m.target(q, s.loop.t_s))
+        s.wait_until(lambda: m.settled, 5.0, "settled")
+        i, sign, r = m.wiring.motor_index[0], m.wiring.sign[0], m.wiring.radius_m
+        f_max = float(m.wiring.f_max_n[0])
+        rows = []
+
+        def watch(t_s, result):
+            if m.state is State.FREE:
+                return
+            truth = s.world.truth().modules[ee]
+            rows.append((float(s.loop.safety.tension.pull_n[i] * sign),
+                         float(truth.wire_tension_n[0]),
+                         float(result.feedback[i].torque_nm * sign / r)))
+
+        s.loop.observers.append(watch)
+        s.advance(0.2)
+        steady = np.array(rows[2:])  # two replies in: the estimate needs the last two
+        rows.clear()
+        joint_load(Context(s, s.robot.get(arm), m), m, stretch=True, wire_force_n=2.5 * f_max)
+        assert s.wait_until(lambda: m.state is State.FREE, 1.0, "freed")
+        pulled = np.array(rows[1:])  # the first row describes the tick before the load acted
+    measured, true, reported = pulled.T
+    assert true.max() > f_max + 30  # the wire really was over its limit
+    assert reported.max() <= f_max + 1.0  # the motor's own torque field never shows it
+    k = int(true.argmax())
+    assert measured[k] == pytest.approx(true[k], rel=0.25)  # the inertia term does
+    # holding still: the measured tension is the wire's, within the Wire Detach Units' and
+    # the gearbox's friction between the motor and the module
+    assert len(steady) > 50 and np.nanmax(np.abs(steady[:, 0] - steady[:, 1])) < 10.0
