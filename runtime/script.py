@@ -81,6 +81,10 @@ def _run(opts: RunOptions, path: Path, lines: list[tuple[int, str]],
             except ScriptFailed as exc:
                 print(exc, file=sys.stderr)
                 session.close(reason="script failed")
+                if session.failure is not None:  # the line failed because the loop had died
+                    print(f"dwd run: the control loop failed: {session.failure!r}",
+                          file=sys.stderr)
+                    return 1
                 return 2
             if session.failure is not None:
                 print(f"dwd run: the control loop failed: {session.failure}", file=sys.stderr)
