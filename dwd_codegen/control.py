@@ -184,35 +184,24 @@ def motor_damping(model: WireModel) -> ca.Function:
     wound at l̇ = −(r·sign + g·(θ − θ0))·θ̇ (`wind`). The motor, at its own
     rate, damps the deviation from that motion (above all the rotors ringing
     on the elastic wires), not the motion itself. In master coordinates its
-    damping is D ≈ Kd/r² GᵀG, so the loop becomes
+    damping is D = Kd/r² GᵀG (/(1 + ε)), so the loop becomes
     M ë + (2ζωM + D) ė + (ω²M + ω/(2ζ)·D) e = 0: with D = 0 the declared
-    response; however large D, its slow pole stays near ω/(2ζ) instead of
-    creeping to ω²M/D (the correction term's purpose).
-
-    Where the motor holds still, the correction pulls its wire with Kd·v/(sign·r)
-    on top of f_ref: that share is clipped so the wire stays within
-    [f_min, f_max], as the QP keeps f_ref. In tension mode the motor applies the
-    tension alone (Kd 0).
+    response; however large D, its slow pole stays at about ω/(2ζ) instead of
+    creeping to ω²M/D (the correction term's purpose). In tension mode the
+    motor applies the tension alone (Kd 0).
     """
     nq, nw = model.q.numel(), model.lengths.numel()
     G = ca.SX.sym("G", nw, nq)
     dq_ref, e = ca.SX.sym("dq_ref", nq), ca.SX.sym("e", nq)
     w, zeta = ca.SX.sym("omega_n", nq), ca.SX.sym("zeta", nq)
     strain, wind = ca.SX.sym("strain", nw), ca.SX.sym("wind", nw)
-    f_ref, f_min, f_max = (ca.SX.sym(n, nw) for n in ("f_ref", "f_min", "f_max"))
-    radius, sign = ca.SX.sym("radius"), ca.SX.sym("sign", nw)
     kd, mode = ca.SX.sym("kd_motor"), ca.SX.sym("tension_mode")
-    plan = -((G @ dq_ref) / (1 + strain)) / wind
-    pull = -((G @ (w / (2 * zeta) * e)) / (1 + strain)) / wind * kd / (sign * radius)  # N
-    pull = ca.fmin(ca.fmax(pull, f_min - f_ref), f_max - f_ref)
-    speed = plan + pull * sign * radius / ca.fmax(kd, 1e-12)
-    names = ["G", "dq_ref", "e", "omega_n", "zeta", "strain", "wind", "f_ref", "f_min", "f_max",
-             "radius", "sign", "kd_motor", "tension_mode"]
-    args = [G, dq_ref, e, w, zeta, strain, wind, f_ref, f_min, f_max, radius, sign, kd, mode]
-    return ca.Function("motor_damping", args,
-                       [ca.if_else(mode, ca.SX.zeros(nw), speed),
-                        ca.if_else(mode, ca.SX.zeros(nw), kd * ca.SX.ones(nw))],
-                       names, ["omega_ref", "kd_ref"])
+    dl = (G @ (dq_ref + w / (2 * zeta) * e)) / (1 + strain)
+    omega = ca.if_else(mode, ca.SX.zeros(nw), -dl / wind)
+    kd_out = ca.if_else(mode, ca.SX.zeros(nw), kd * ca.SX.ones(nw))
+    names = ["G", "dq_ref", "e", "omega_n", "zeta", "strain", "wind", "kd_motor", "tension_mode"]
+    return ca.Function("motor_damping", [G, dq_ref, e, w, zeta, strain, wind, kd, mode],
+                       [omega, kd_out], names, ["omega_ref", "kd_ref"])
 
 
 def tension_qp(model: WireModel) -> ca.Function:
@@ -327,9 +316,9 @@ def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
     f_ref = ca.if_else(mode, f_cmd, f_qp)
     unmet = tau_ref + G.T @ f_ref
     integ, held = fns["integrator"](x["integ"], integ_step, tau_ref, unmet, x["i_limit"], mode)
-    omega_ref, kd_ref = fns["motor_damping"](
-        G, x["dq_ref"], x["q_ref"] - q, x["omega_n"], x["zeta"], x["strain"], x["wind"], f_ref,
-        x["f_min"], x["f_max"], r, sign, x["kd_motor"], mode)
+    omega_ref, kd_ref = fns["motor_damping"](G, x["dq_ref"], x["q_ref"] - q, x["omega_n"],
+                                             x["zeta"], x["strain"], x["wind"], x["kd_motor"],
+                                             mode)
     outputs = [sign * r * f_ref, dq_hat, f_ref, tau_ref, integ, unmet,
                ca.if_else(mode, 1, qp_ok), held, omega_ref, kd_ref]
     return ca.Function("step_post", [q] + [x[n] for n in POST_INPUTS[1:]],

@@ -44,16 +44,10 @@ def composed_tick(sym, x):
     unmet = np.array(tau).ravel() + G.T @ f
     integ, held = sym["integrator"](x["integ"], step, tau, unmet, x["i_limit"],
                                     x["tension_mode"])
-    # the motor's set-point: the wire speed of q̇_ref + ω/(2ζ)·e, wound at r·sign + g·(θ − θ0);
-    # the correction's pull Kd·v/(sign·r) clipped to keep f_ref + pull within the limits
-    wind = r * sign + g * turned
-    kd = float(x["kd_motor"][0])
-    e = x["q_ref"] - np.array(q_hat).ravel()
-    plan = -(G @ x["dq_ref"]) / (1 + strain) / wind
-    fix = -(G @ (x["omega_n"] / (2 * x["zeta"]) * e)) / (1 + strain) / wind
-    pull = np.clip(kd * fix / (sign * r), x["f_min"] - f, x["f_max"] - f)
-    omega_ref = plan + pull * sign * r / max(kd, 1e-12)
-    kd_ref = np.full(len(f), kd)
+    # the motor's set-point: the wire speed of q̇_ref + ω/(2ζ)·e, wound at r·sign + g·(θ − θ0)
+    dq_set = x["dq_ref"] + x["omega_n"] / (2 * x["zeta"]) * (x["q_ref"] - np.array(q_hat).ravel())
+    omega_ref = -(G @ dq_set) / (1 + strain) / (r * sign + g * turned)
+    kd_ref = np.full(len(f), float(x["kd_motor"][0]))
     if x["tension_mode"]:
         omega_ref, kd_ref = np.zeros(len(f)), np.zeros(len(f))
     return {"T_ref": sign * r * f, "q_hat": q_hat, "dq_hat": dq_hat, "f_ref": f,
