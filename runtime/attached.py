@@ -300,22 +300,21 @@ class AttachedModule:
     def _step(self, dt_s: float) -> None:
         out = self.control.tick(self._theta, self._omega, dt_s)  # ControlStep copies them in
         self.stepped = True
+        torques = out.T_ref_nm.tolist()
         if self._t_s < self._blend_until:
-            self._blend(out.f_ref_n.tolist())
-            return
+            torques = self._blend(out.f_ref_n.tolist())
         # the MIT command: the torque, and the motor's own damping about the planned speed
-        for i, (t, v, kd) in enumerate(zip(out.T_ref_nm.tolist(), out.omega_ref.tolist(),
-                                           out.kd_ref.tolist(), strict=True)):
+        for i, (t, v, kd) in enumerate(zip(torques, out.omega_ref.tolist(), out.kd_ref.tolist(),
+                                           strict=True)):
             self.commands[i] = MotorCommand(t, v, kd)
 
-    def _blend(self, f_ref: list[float]) -> None:
-        """Bumpless transfer from the calibration tensions to the controller's."""
+    def _blend(self, f_ref: list[float]) -> list[float]:
+        """Bumpless transfer from the calibration tensions to the controller's: the torques."""
         a = 1.0 - (self._blend_until - self._t_s) / self.settings.blend_s
         f = [(1.0 - a) * c + a * q for c, q in zip(self._cal_f, f_ref, strict=True)]
-        w = self.wiring
-        self.commands[:] = [MotorCommand(float(s) * w.radius_m * x) for s, x in
-                            zip(w.sign, f, strict=True)]
         self.control.sent(f)
+        w = self.wiring
+        return [float(s) * w.radius_m * x for s, x in zip(w.sign, f, strict=True)]
 
     def _closed_text(self) -> str:
         c = self.body.control

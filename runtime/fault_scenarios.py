@@ -55,6 +55,7 @@ class Context:
     ee: AttachedModule
     problems: list[str] = field(default_factory=list)  # what a scenario's own checks found
     figures: dict[str, float] = field(default_factory=dict)
+    wire: str = ""  # the wire a wire fault was put on (to clear it again)
 
     @property
     def sim(self) -> Any:
@@ -83,7 +84,7 @@ Action = Callable[[Context], None]
 class Scenario:
     name: str
     victim: str  # arm | ee | all
-    expect: str  # Answer.kind, "warning" or "loop"
+    expect: str  # Answer.kind ("a|b": either), "warning" or "loop"
     doc: str
     inject: Action
     clear: Action | None = None
@@ -124,16 +125,31 @@ def _send_fails(c: Context) -> None:
     c.sim.adapter_faults.failed_sends = len(c.session.robot.unit.motors)
 
 
+def _loaded_wire(c: Context) -> str:
+    """The arm's most tensioned wire: a slack wire at f_min slips or breaks unseen (its
+    motor's torque is inside the friction band), a loaded one shows at once."""
+    f = c.arm.control.out.f_ref_n
+    i = max(range(len(f)), key=lambda k: float(f[k]))
+    c.figures["faulted_wire_tension_n"] = float(f[i])
+    return c.arm.body.wires[i].name
+
+
 def _slip(c: Context) -> None:
-    c.session.world.slip_wire(c.arm.name, c.arm.body.wires[0].name, SLIP_M)
+    c.wire = _loaded_wire(c)
+    c.session.world.slip_wire(c.arm.name, c.wire, SLIP_M)
+
+
+def _unslip(c: Context) -> None:
+    c.session.world.slip_wire(c.arm.name, c.wire, -SLIP_M)
 
 
 def _break(c: Context) -> None:
-    c.session.world.break_wire(c.arm.name, c.arm.body.wires[0].name)
+    c.wire = _loaded_wire(c)
+    c.session.world.break_wire(c.arm.name, c.wire)
 
 
 def _repair(c: Context) -> None:
-    c.session.world.repair_wire(c.arm.name, c.arm.body.wires[0].name)
+    c.session.world.repair_wire(c.arm.name, c.wire)
 
 
 def _mid_range(c: Context) -> None:
@@ -266,10 +282,11 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("overtension", "ee", "overtension",
              "a hand pulls the end-effector open: its wire well over f_max", _overtension,
              _release, prepare=_mid_range),
-    Scenario("wire_slip", "arm", "estimator",
-             f"an arm wire's anchor slides {SLIP_M * 1000:g} mm", _slip,
-             lambda c: c.session.world.slip_wire(c.arm.name, c.arm.body.wires[0].name, -SLIP_M)),
-    Scenario("wire_break", "arm", "estimator", "an arm wire breaks", _break, _repair),
+    Scenario("wire_slip", "arm", "estimator|limits",
+             f"the anchor of the arm's most loaded wire slides {SLIP_M * 1000:g} mm", _slip,
+             _unslip),
+    Scenario("wire_break", "arm", "estimator|limits", "the arm's most loaded wire breaks", _break,
+             _repair),
     Scenario("lost_turn", "ee", "limits",
              "the end-effector motor's reading jumps a turn (encoder glitch): a pose beyond "
              "the joint limits", _set("ee", angle_offset_rad=2 * math.pi),

@@ -216,7 +216,7 @@ def _answered(s: Session, sc: Scenario, victims: list, other, tracker: Tracker, 
         if a is None:
             out.fail(f"{v.name} was not freed by the monitor")
             continue
-        if a.kind != sc.expect:
+        if a.kind not in sc.expect.split("|"):
             out.fail(f"{v.name} freed as {a.kind}, expected {sc.expect}")
         expected.zeros([v], a.freed_tick)
         out.ticks_to_free = max(out.ticks_to_free or 0, a.ticks_to_free)

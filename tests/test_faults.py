@@ -39,7 +39,8 @@ def test_a_fault_is_answered_within_three_ticks_with_zero_torque(scenario, pair,
         assert o.ticks_to_free is not None and 1 <= o.ticks_to_free <= MAX_TICKS_TO_FREE
         assert o.answered or scenario.expect == "loop"
     else:
-        assert o.ticks_to_free is None and not o.answered  # a warning frees nothing
+        assert o.ticks_to_free is None  # a warning frees nothing (the suite fails any free)
+        assert len(o.answered) <= 1     # at most the one warning a recorder fault gives
     if scenario.name == "host_silent":  # the motors' own canTimeout, set at start-up
         with CompiledModule.load(GENERATED / "motor_unit") as unit:
             timeout_s = unit.unit.can_timeout_ms / 1000

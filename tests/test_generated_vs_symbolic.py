@@ -55,6 +55,9 @@ def random_inputs(module, fn, spec, n: int, seed: int) -> list[dict]:
             "l_extra": rng.uniform(0, 0.6, nw), "growth": rng.choice([0.0, 1.6e-5]),
             "theta0": rng.normal(0, 20, nw),
         }
+        by_name["e"] = by_name["q_ref"] - q
+        by_name["kd_motor"] = rng.uniform(0, 1)
+        by_name["wind"] = by_name["sign"] * (by_name["radius"] + rng.uniform(0, 1e-3, nw))
         by_name["theta"] = -(h + by_name["l0"]) / (by_name["radius"] * by_name["sign"])
         samples.append({k: by_name[k] for k in fn.name_in()})
     return samples

@@ -35,6 +35,8 @@ def test_the_set_point_is_the_speed_the_motors_then_turn_at(arm):
         _ready(s, arm)
         m = s.robot.get(arm)
         kd = m.body.control.motor_kd_nm_s_rad
+        if kd == 0.0:  # the set-point is then only sent, never acted on
+            pytest.skip(f"{arm}: control.motor_kd_nm_s_rad is 0 (no motor-side damping)")
         idx = list(m.wiring.motor_index)
         sent, turned = [], []
 
