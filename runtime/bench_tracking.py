@@ -20,13 +20,14 @@ import argparse
 import json
 import multiprocessing
 import sys
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import NoReturn
 
 from runtime.errors import DwdError
 from runtime.tracking import PAPER
-from runtime.tracking_run import CONTINUUM, ESTIMATORS, RIGID, run_job
+from runtime.tracking_run import CONTINUUM, ESTIMATORS, RIGID, run_job, study_job
 from runtime.tracking_study import model_error_table, rate_table, study_jobs
 
 PROG = "dwd bench tracking"
@@ -89,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
         if not args.json:
             print(f"{PROG}: {len(named)} run(s) in {min(args.jobs, len(named))} process(es) "
                   "...", file=sys.stderr, flush=True)
-        results = _run_all([job for _, job in named], args.jobs)
+        results = _run_all([job for _, job in named], args.jobs,
+                           study_job if args.study else run_job)
     except DwdError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
@@ -97,14 +99,25 @@ def main(argv: list[str] | None = None) -> int:
     return _report(args, named_runs)
 
 
-def _run_all(jobs: list[dict], n: int) -> list[dict]:
+def _run_all(jobs: list[dict], n: int, work: Callable[[dict], dict]) -> list[dict]:
+    """Every job, in `n` processes; each finished one reported on stderr (the study is long)."""
     if len(jobs) == 1 or n <= 1:
-        return [run_job(j) for j in jobs]
+        return [_done(work(j), k, len(jobs)) for k, j in enumerate(jobs)]
     ctx = multiprocessing.get_context("spawn")
     order = sorted(range(len(jobs)), key=lambda k: jobs[k]["arm"] != CONTINUUM)  # long first
+    done: dict[int, dict] = {}
     with ProcessPoolExecutor(min(n, len(jobs)), mp_context=ctx) as pool:
-        done = dict(zip(order, pool.map(run_job, [jobs[k] for k in order]), strict=True))
+        futures = {pool.submit(work, jobs[k]): k for k in order}
+        for future in as_completed(futures):
+            done[futures[future]] = _done(future.result(), len(done), len(jobs))
     return [done[k] for k in range(len(jobs))]
+
+
+def _done(run: dict, k: int, n: int) -> dict:
+    what = run.get("failed") or (f"{run['wall_s']:g} s wall" if "wall_s" in run else "done")
+    print(f"{PROG}: [{k + 1}/{n}] {run['module']} at {run.get('rate_hz', '?')} Hz: {what}",
+          file=sys.stderr, flush=True)
+    return run
 
 
 def _merged(named_runs: list[tuple[str, dict]]) -> list[tuple[str, dict]]:
@@ -133,6 +146,8 @@ def _report(args: argparse.Namespace, named_runs: list[tuple[str, dict]]) -> int
         if args.study:
             doc: dict = {"study": args.study, "rate_hz": args.rate,
                          "runs": [{"variant": name, **run} for name, run in merged]}
+            print(json.dumps(doc, indent=1))
+            return _failed(named_runs)
         else:
             doc = runs[0] if len(runs) == 1 and not args.rates else {"runs": runs}
         print(json.dumps(doc, indent=1))
@@ -141,7 +156,7 @@ def _report(args: argparse.Namespace, named_runs: list[tuple[str, dict]]) -> int
         print(f"\nmodel-error study at {args.rate:g} Hz (RMSE and settled error in rad; "
               "each row one realism term off, or the estimator changed):")
         print("\n".join(model_error_table(named_runs)))
-        return 0
+        return _failed(named_runs)
     for run in runs:
         _print(run)
     if len(runs) > 1:
@@ -149,6 +164,14 @@ def _report(args: argparse.Namespace, named_runs: list[tuple[str, dict]]) -> int
               f"{args.continuum} random targets):")
         print("\n".join(rate_table(runs)))
     return 0
+
+
+def _failed(named_runs: list[tuple[str, dict]]) -> int:
+    """Exit 1 when a study variant failed, each named on stderr."""
+    bad = [(name, run) for name, run in named_runs if "failed" in run]
+    for name, run in bad:
+        print(f"{PROG}: {name}, {run['module']}: {run['failed']}", file=sys.stderr)
+    return 1 if bad else 0
 
 
 def _print(run: dict) -> None:

@@ -142,6 +142,17 @@ def run_job(job: dict) -> dict:
                        job["estimator"])
 
 
+def study_job(job: dict) -> dict:
+    """A study variant: a run that fails (the module freed, not settled) is a row that says
+    so, not the end of the whole study."""
+    from runtime.errors import DwdError
+
+    try:
+        return run_job(job)
+    except DwdError as exc:
+        return {"module": job["arm"], "failed": str(exc)}
+
+
 def grid(opts: RunOptions, steps: int) -> np.ndarray:
     from runtime.catalog import Catalog
 

@@ -72,12 +72,20 @@ def model_error_table(named: list[tuple[str, dict]]) -> list[str]:
     lines = [head, "-" * len(head)]
     for name, by_arm in rows.items():
         r, c = by_arm.get(RIGID), by_arm.get(CONTINUUM)
-        left = " " * 48 if r is None else (
-            f"{r['rmse']['q_vs_qhat']:11.4f} {r['rmse']['qref_vs_qhat']:8.4f} "
-            f"{r['rmse']['qref_vs_q']:8.4f} {_num(r['settled']['error_rad']['mean']):>8s} "
-            f"{_num(r['overshoot']['rad']['mean']):>9s}")
-        right = "" if c is None else (f"{c['rmse']['q_vs_qhat']:15.4f} "
-                                      f"{c['rmse']['qref_vs_q']:8.4f}")
+        if r is None:
+            left = " " * 48
+        elif "failed" in r:
+            left = f"{'FAILED (below)':>48s}"
+        else:
+            left = (f"{r['rmse']['q_vs_qhat']:11.4f} {r['rmse']['qref_vs_qhat']:8.4f} "
+                    f"{r['rmse']['qref_vs_q']:8.4f} {_num(r['settled']['error_rad']['mean']):>8s} "
+                    f"{_num(r['overshoot']['rad']['mean']):>9s}")
+        if c is None:
+            right = ""
+        elif "failed" in c:
+            right = f"{'FAILED (below)':>24s}"
+        else:
+            right = f"{c['rmse']['q_vs_qhat']:15.4f} {c['rmse']['qref_vs_q']:8.4f}"
         lines.append(f"{name:36s} {left} | {right}")
     return lines
 

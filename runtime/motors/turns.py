@@ -8,9 +8,10 @@ so a jump of more than 4π between consecutive samples can only be a wrap.
 This holds for any number of wraps in either direction, and across missed
 replies as long as the gap stays below 0.38 s at full speed.
 
-The wrap count can be seeded from the motor's multi-turn `mechPos` parameter
-at start-up, so positions are absolute from the first tick rather than relative
-to wherever the shaft happened to be inside its ±4π window.
+The wrap count can be seeded at start-up, but the RS00 powers up knowing its
+angle within one shaft turn only: the count is relative to the power-up pose,
+not absolute. That is why every module is calibrated after ATTACH — the
+calibration finds each wire's offset l0, which absorbs the unknown turns.
 """
 
 from __future__ import annotations
