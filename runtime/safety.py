@@ -32,6 +32,7 @@ module went FREE (the fault suite's figure).
 from __future__ import annotations
 
 import logging
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -43,7 +44,7 @@ from runtime.motors.events import TickResult
 from runtime.motors.protocol import MotorMode
 from runtime.notes import Level, Note, NoteSink
 from runtime.robot import Robot
-from runtime.safety_checks import TensionEstimate, beyond_limits, wire_tensions
+from runtime.safety_checks import TensionEstimate, beyond_limits
 from runtime.safety_settings import SafetySettings, settings_from
 from runtime.states import Request, State
 
@@ -99,6 +100,9 @@ class _ModuleWatch:
     overtension: _Streak = field(default_factory=_Streak)
     estimator: _Streak = field(default_factory=_Streak)
     saturated_since: float | None = None
+    #: per wire (motor index, sign, f_max) as plain numbers: the per-tick check is a few
+    #: floats, where numpy's per-call overhead would cost more than the arithmetic
+    wires: tuple[tuple[int, float, float], ...] = ()
 
 
 class SafetyMonitor:
@@ -128,8 +132,11 @@ class SafetyMonitor:
             if len(self._watch) > 16:  # modules come and go: keep those attached now
                 on = {id(x) for x in self.robot.modules}
                 self._watch = {k: v for k, v in self._watch.items() if k in on}
-            w = self._watch[id(m)] = _ModuleWatch(settings_from(dict(m.body.safety),
-                                                                self.settings))
+            wiring = m.wiring
+            w = self._watch[id(m)] = _ModuleWatch(
+                settings_from(dict(m.body.safety), self.settings),
+                wires=tuple((int(i), float(sg), float(f)) for i, sg, f in
+                            zip(wiring.motor_index, wiring.sign, wiring.f_max_n, strict=True)))
         return w
 
     # ------------------------------------------------------------------ motors and bus
@@ -231,19 +238,22 @@ class SafetyMonitor:
                     self._saturation(m, w, t_s)
 
     def _overtension(self, m: AttachedModule, w: _ModuleWatch, t_s: float) -> None:
-        s, wiring = w.settings, m.wiring
-        over = wire_tensions(self.tension, wiring.motor_index, wiring.sign) - wiring.f_max_n
-        if not (over == over).any():  # every reply missing: nothing measured, hold the count
+        s, pull = w.settings, self.tension.pull_n
+        k, over = -1, -math.inf
+        for i, (motor, sign, f_max) in enumerate(w.wires):
+            v = pull[motor] * sign - f_max
+            if v > over:  # NaN (a reply missing) never is
+                k, over = i, v
+        if k < 0:  # every reply missing: nothing measured, hold the count
             return
-        k = int(np.nanargmax(over))
-        if not over[k] > s.overtension_margin_n:
+        if not over > s.overtension_margin_n:
             w.overtension.clear()
             return
         if w.overtension.hit(self.tick) >= s.overtension_ticks:
-            f_max = float(wiring.f_max_n[k])
+            f_max = w.wires[k][2]
             self._free(m, t_s, "overtension",
                        f"wire {m.body.wires[k].name} ({m.motor_names[k]}): measured "
-                       f"{over[k] + f_max:.0f} N over its {f_max:g} N limit for "
+                       f"{over + f_max:.0f} N over its {f_max:g} N limit for "
                        f"{w.overtension.n} ticks", w.overtension.since)
 
     def _estimator(self, m: AttachedModule, w: _ModuleWatch, t_s: float) -> bool:

@@ -22,6 +22,7 @@ more than a margin, the lengths are wrong.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -44,7 +45,7 @@ class TensionEstimate:
                  ) -> None:
         self.radius_m = radius_m
         self.inertia = rotor_inertia_kg_m2 or 0.0  # None: an old manifest, the torque share only
-        self.pull_n = np.full(n_motors, np.nan)
+        self.pull_n = [math.nan] * n_motors  # plain floats: read a few at a time, every tick
         self._omega = [0.0] * n_motors
         self._torque = [0.0] * n_motors
         self._fresh = [False] * n_motors
@@ -59,7 +60,7 @@ class TensionEstimate:
                 accel = (fb.velocity_rad_s - self._omega[i]) / dt
                 self.pull_n[i] = (self._torque[i] - j * accel) / r
             else:
-                self.pull_n[i] = np.nan
+                self.pull_n[i] = math.nan
             self._fresh[i] = fb.fresh
             if fb.fresh:
                 self._omega[i], self._torque[i] = fb.velocity_rad_s, fb.torque_nm
@@ -68,7 +69,7 @@ class TensionEstimate:
 def wire_tensions(estimate: TensionEstimate, motor_index: Sequence[int], sign: np.ndarray
                   ) -> np.ndarray:
     """Measured tension per wire of a module (NaN where a reply was missing)."""
-    return estimate.pull_n[list(motor_index)] * sign
+    return np.array([estimate.pull_n[i] for i in motor_index]) * sign
 
 
 def beyond_limits(control: ControlStep, theta: np.ndarray) -> np.ndarray | None:
