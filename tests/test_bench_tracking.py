@@ -123,3 +123,26 @@ def test_a_short_run_gives_the_issues_json(capsys, generated):
     c = doc["continuum"]
     assert c["module"] == "continuum_arm" and c["targets"] == 2
     assert 0 < c["rmse"]["q_vs_qhat"] < 0.05 and 0 < c["rmse"]["qref_vs_q"] < 0.1
+
+
+def test_a_failed_study_variant_is_a_row_and_exit_1(monkeypatch, capsys):
+    """A variant whose run fails (the module freed) says so in its row and on stderr; the
+    other variants' figures are still printed and the study exits 1."""
+    from runtime import bench_tracking, tracking_run
+    from runtime.errors import DwdError
+
+    def fake_run(job):
+        if job["sim_config"] is not None and "no_backlash" in str(job["sim_config"]):
+            raise DwdError("wait settled rigid_arm: not settled after 15 s (state FREE)")
+        rmse = {"q_vs_qhat": 0.001, "qref_vs_qhat": 0.002, "qref_vs_q": 0.003}
+        return {"module": job["arm"], "rate_hz": job["rate"], "wall_s": 0.0, "rmse": rmse,
+                "settled": {"error_rad": {"mean": 0.001}}, "overshoot": {"rad": {"mean": 0.0}}}
+
+    monkeypatch.setattr(tracking_run, "run_job", fake_run)
+    assert bench_tracking.main(["--study", "model-errors", "--jobs", "1",
+                                "--generated", str(GENERATED)]) == 1
+    out, err = capsys.readouterr()
+    rows = {line.split("  ")[0]: line for line in out.splitlines()}
+    assert "FAILED" in rows["no backlash"] and "FAILED" not in rows["default realism"]
+    assert "0.0030" in rows["default realism"]
+    assert "no backlash, rigid_arm: wait settled rigid_arm: not settled" in err
