@@ -1,12 +1,14 @@
 """A short lock-step session recorded through the recorder API, as the control loop will.
 
-The rigid arm and the parallel gripper follow made-up references (the loop is
+An arm and an end-effector from generated/ (the paper's rigid arm and
+parallel gripper where present; masters, wires, joints and motors all read
+from their generated files) follow made-up references (the loop is
 not this file's subject), but what is drawn and what the motors report is
 real: H(q) and the 3D points come from the generated modules, and the four
 motors are driven by `MotorUnitDriver` over the `dwd-sim` bus with the
 torques the tensions ask for, so torque, angle, velocity and temperature are
-the simulated firmware's replies. Used by the recording tests, the browser
-test and the README's screenshot.
+the simulated firmware's replies. Used by the recording tests (the browser
+test records a real `dwd run` session instead).
 """
 
 from __future__ import annotations
@@ -18,20 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
+from runtime.bench_faults import default_modules
 from runtime.module import CompiledModule
 from runtime.motors.bus import open_bus
 from runtime.motors.driver import MotorUnitDriver
 from runtime.recording import Recorder, paths, shapes
 from runtime.recording.signals import ModuleBlocks, MotorBlocks, loop_block
+from runtime.wiring import resolve_wiring
 
 RATE_HZ = 500.0
-#: (module, kind, masters, wires, physical joints per master, motors of its wires)
-MODULES = (
-    ("rigid_arm", "arm", ("shoulder", "elbow"), ("w_a", "w_b", "w_c"),
-     {"shoulder": ("link1_j0",), "elbow": ("link2_j0",)}, ("m1", "m2", "m3")),
-    ("parallel_gripper", "end_effector", ("close",), ("w_close",),
-     {"close": ("jaw_left_j0", "jaw_right_j0")}, ("m4",)),
-)
 STATES = ((0.0, "FREE"), (0.3, "ATTACH"), (0.8, "CALIBRATE"), (1.2, "CONTROL"))
 
 
@@ -46,30 +43,71 @@ class Session:
     torque_cmd: np.ndarray  # ticks × motors, as sent
 
 
+@dataclass(frozen=True)
+class _Module:
+    """What the session draws of one module, all read from its generated files."""
+
+    name: str
+    kind: str
+    masters: tuple[str, ...]
+    wires: tuple[str, ...]
+    units: dict[str, tuple[str, ...]]  # master -> the physical joints it moves
+    motors: tuple[str, ...]            # the motor of each wire
+
+
+def _units(module: CompiledModule) -> dict[str, tuple[str, ...]]:
+    """Per master, the joints of the generated `joints` function that move with it."""
+    body = module.body
+    q0 = (body.q_lo + body.q_hi) / 2
+    (base,) = module["joints"](q0)
+    base = base.ravel().copy()
+    out = {}
+    for k, master in enumerate(body.master_names):
+        q = q0.copy()
+        q[k] += 1e-3 * (body.q_hi[k] - body.q_lo[k])
+        (moved,) = module["joints"](q)
+        out[master] = tuple(j for j, a, b in zip(body.joint_names, moved.ravel(), base,
+                                                  strict=True) if abs(a - b) > 1e-12)
+    return out
+
+
+def _describe(mods: dict[str, CompiledModule], unit, arm: str) -> list[_Module]:
+    out = []
+    for name, m in mods.items():
+        ee_slot = None if name == arm else mods[arm].body.ee_mount.wire_slot
+        wiring = resolve_wiring(unit, m.body, ee_slot)
+        out.append(_Module(name, m.kind, m.body.master_names,
+                           tuple(w.name for w in m.body.wires), _units(m),
+                           tuple(unit.motors[i].name for i in wiring.motor_index)))
+    return out
+
+
 def _state_at(t_s: float) -> str:
     return [s for t0, s in STATES if t_s >= t0][-1]
 
 
 def record_session(path: Path, generated: Path, seconds: float = 3.0, **open_kw) -> Session:
-    mods = {name: CompiledModule.load(generated / name) for name, *_ in MODULES}
+    arm_name, ee_name = default_modules(generated)  # the paper's first pair where present
+    mods = {name: CompiledModule.load(generated / name) for name in (arm_name, ee_name)}
     unit = CompiledModule.load(generated / "motor_unit").unit
     assert unit is not None
+    described = _describe(mods, unit, arm_name)
     motors = tuple(m.name for m in unit.motors)
     signs = np.array([m.sign for m in unit.motors], dtype=float)
     radius = unit.winding_radius_m
     ticks = round(seconds * RATE_HZ)
     rng = np.random.default_rng(7)
-    layout = tuple({"name": n, "kind": k, "masters": list(q), "wires": list(w),
-                    "motors": list(mo)} for n, k, q, w, _, mo in MODULES)
+    layout = tuple({"name": d.name, "kind": d.kind, "masters": list(d.masters),
+                    "wires": list(d.wires), "motors": list(d.motors)} for d in described)
     sent = np.zeros((ticks, len(motors)))
     with Recorder.open(path, recording_name="test session", **open_kw) as rec, \
             open_bus("sim", seed=3) as bus, MotorUnitDriver(bus, unit) as driver:
-        blocks = {n: ModuleBlocks.open(rec, n, q, w, truth=True, units=u)
-                  for n, _, q, w, u, _ in MODULES}
+        blocks = {d.name: ModuleBlocks.open(rec, d.name, d.masters, d.wires, truth=True,
+                                            units=d.units) for d in described}
         motor_blocks = MotorBlocks.open(rec, motors)
         loop = loop_block(rec)
         rec.layout(layout, motors)
-        arm = mods["rigid_arm"]
+        arm = mods[arm_name]
         arm_strips = shapes.strips(arm.body.point_names, arm.body.links)
         for n in blocks:
             rec.event(0.0, f"attach {n}")
@@ -87,7 +125,8 @@ def record_session(path: Path, generated: Path, seconds: float = 3.0, **open_kw)
                 if state == "CALIBRATE":
                     rec.event(t_s, "refused: CONTROL before CALIBRATE finished", "WARN")
             torques = np.zeros(len(motors))
-            for n, _, _, _, units, mo in MODULES:
+            for d in described:
+                n, units, mo = d.name, d.units, d.motors
                 m, b = mods[n], blocks[n]
                 lo, hi = m.body.q_lo, m.body.q_hi
                 mid, half = (lo + hi) / 2, (hi - lo) / 2
@@ -122,15 +161,15 @@ def record_session(path: Path, generated: Path, seconds: float = 3.0, **open_kw)
             motor_blocks.velocity.set([f.velocity_rad_s for f in fb])
             motor_blocks.temperature.set([f.temperature_c for f in fb])
             if k % round(RATE_HZ / 30) == 0:
-                (p_hat,) = arm["points"](blocks["rigid_arm"].q_hat.row)
-                (p_true,) = arm["points"](blocks["rigid_arm"].q_true.row)
-                rec.points3d(t_s, paths.drawing("rigid_arm"), p_hat, arm_strips)
-                rec.points3d(t_s, paths.drawing("rigid_arm", truth=True), p_true, arm_strips)
+                (p_hat,) = arm["points"](blocks[arm_name].q_hat.row)
+                (p_true,) = arm["points"](blocks[arm_name].q_true.row)
+                rec.points3d(t_s, paths.drawing(arm_name), p_hat, arm_strips)
+                rec.points3d(t_s, paths.drawing(arm_name, truth=True), p_true, arm_strips)
             now = time.perf_counter()
             loop.set(((now - t0) * 1e6, (now - last) * 1e6))
             last = now
             rec.end_tick(t_s)
-        drawings = [paths.drawing("rigid_arm"), paths.drawing("rigid_arm", truth=True)]
+        drawings = [paths.drawing(arm_name), paths.drawing(arm_name, truth=True)]
         scalar = []
         for b in [*blocks.values(), motor_blocks]:
             for name in b.__dataclass_fields__:
