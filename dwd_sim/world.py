@@ -31,6 +31,10 @@ class SimWorld:
     def __init__(self, unit: Any) -> None:
         self._unit = unit
         self.cpu_s = 0.0  # CPU time spent reading the truth on callers' threads
+        # the last truth read, keyed by (plant, simulated time, changes made by hand): the
+        # recorder and the demo's grader both read it every tick, so read it once per state
+        self._changes = 0
+        self._truth: tuple[tuple[int, float, int], Any] | None = None
 
     @property
     def _plant(self) -> Any:
@@ -44,11 +48,13 @@ class SimWorld:
     def attach(self, module: str) -> None:
         """Push a module on: an arm onto the motor-unit, an end-effector onto the arm."""
         with self._unit.lock:
+            self._changes += 1
             self._plant.attach(module)
 
     def detach(self, module: str) -> None:
         """Take a module off by name (an arm only once its end-effector is off)."""
         with self._unit.lock:
+            self._changes += 1
             arm, ee = self._plant.arm, self._plant.end_effector
             if module == ee:
                 self._plant.detach("end_effector")
@@ -64,6 +70,7 @@ class SimWorld:
     def place_objects(self) -> None:
         """Put the objects back where the attached gripper can grasp them."""
         with self._unit.lock:
+            self._changes += 1
             self._plant.place_objects()
 
     def object_width(self, name: str) -> float:
@@ -79,11 +86,17 @@ class SimWorld:
 
         Arrays with their name mapping: motors in the motor-unit manifest's order,
         per attached module its masters, joints (`params.joint_names`) and wires
-        (`params.wires`) in manifest order. Cheap enough for every tick at 1 kHz.
+        (`params.wires`) in manifest order. Cheap enough for every tick at 1 kHz,
+        and read once per simulated instant: a second reader gets the same object (read it,
+        do not change it).
         """
         started = time.thread_time()
         with self._unit.lock:
-            truth = self._plant.truth()
+            plant = self._plant
+            key = (id(plant), float(plant.data.time), self._changes)
+            if self._truth is None or self._truth[0] != key:
+                self._truth = (key, plant.truth())
+            truth = self._truth[1]
         self.cpu_s += time.thread_time() - started
         return truth
 
@@ -102,29 +115,35 @@ class SimWorld:
              torque_nm: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         """A hand pulls on a module's link (world frame, at its centre of mass) until released."""
         with self._unit.lock:
+            self._changes += 1
             plant_faults.pull(self._plant, module, link, force_n, torque_nm)
 
     def load_joint(self, module: str, joint: str, value: float) -> None:
         """A generalised force on a module's joint (N m or N) until released."""
         with self._unit.lock:
+            self._changes += 1
             plant_faults.load_joint(self._plant, module, joint, value)
 
     def release(self) -> None:
         """Take every load off."""
         with self._unit.lock:
+            self._changes += 1
             self._plant.faults.release(self._plant.model, self._plant.data)
 
     def slip_wire(self, module: str, wire: str, metres: float) -> None:
         """The wire's anchor slides by `metres` (its unstretched length grows)."""
         with self._unit.lock:
+            self._changes += 1
             plant_faults.slip(self._plant, module, wire, metres)
 
     def break_wire(self, module: str, wire: str) -> None:
         """The wire parts: slack for good, until repaired."""
         with self._unit.lock:
+            self._changes += 1
             plant_faults.break_wire(self._plant, module, wire)
 
     def repair_wire(self, module: str, wire: str) -> None:
         """A new wire tied at the present length (with a fresh wire's slack)."""
         with self._unit.lock:
+            self._changes += 1
             plant_faults.repair(self._plant, module, wire)

@@ -23,13 +23,12 @@ from typing import TextIO
 import can
 
 from runtime.can_trace import Note, Tick, TraceDecoder
-from runtime.errors import ConfigError, DwdError
+from runtime.errors import ConfigError
 from runtime.module import CompiledModule
 from runtime.motors.config import MotorUnitConfig
 from runtime.recording import Recorder
 from runtime.recording.signals import MotorBlocks
 
-PROG = "dwd replay"
 #: what python-can's LogReader reads (by extension)
 READABLE = (".log", ".blf", ".asc", ".csv", ".trc", ".mf4", ".db")
 
@@ -133,24 +132,18 @@ def print_summary(summary: dict, out: TextIO | None = None) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
-    add_arguments(ap)
-    args = ap.parse_args(argv)
-    return run(args)
+    """`dwd replay ARGS`, through the CLI (its one-line errors and exit codes)."""
+    from runtime.cli import main as cli_main
+
+    return cli_main(["replay", *(argv or [])])
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        if args.deadline_ms <= 0:
-            raise ConfigError(f"--deadline-ms {args.deadline_ms}: must be positive")
-        config = motor_unit(args.generated)
-        dec = replay(args.file, config, args.deadline_ms / 1e3, args.record)
-    except DwdError as e:
-        print(f"{PROG}: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
+    """The `dwd replay` command; bad input raises DwdError (the CLI makes it one line)."""
+    if args.deadline_ms <= 0:
+        raise ConfigError(f"--deadline-ms {args.deadline_ms}: must be positive")
+    config = motor_unit(args.generated)
+    dec = replay(args.file, config, args.deadline_ms / 1e3, args.record)
     summary = dec.summary()
     if args.json:
         print(json.dumps(summary))

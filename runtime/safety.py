@@ -290,7 +290,7 @@ class SafetyMonitor:
 
     def _saturation(self, m: AttachedModule, w: _ModuleWatch, t_s: float) -> None:
         s, c = w.settings, m.control
-        unmet = float(abs(c.out.tau_unmet).max())
+        unmet = max(abs(x) for x in c.out.tau_unmet.tolist())  # floats: a few masters a tick
         if unmet <= s.saturation_unmet or c.step.input("tension_mode")[0] == 1.0:
             w.saturated_since = None
             return

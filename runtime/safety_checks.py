@@ -66,12 +66,6 @@ class TensionEstimate:
                 self._omega[i], self._torque[i] = fb.velocity_rad_s, fb.torque_nm
 
 
-def wire_tensions(estimate: TensionEstimate, motor_index: Sequence[int], sign: np.ndarray
-                  ) -> np.ndarray:
-    """Measured tension per wire of a module (NaN where a reply was missing)."""
-    return np.array([estimate.pull_n[i] for i in motor_index]) * sign
-
-
 def beyond_limits(control: ControlStep, theta: np.ndarray) -> np.ndarray | None:
     """Per master, how far past its range (as a share of the range) the wires put the pose.
 

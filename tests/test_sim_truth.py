@@ -86,3 +86,27 @@ def test_truth_through_the_bus_world(generated):
         assert truth.held.dtype == bool and truth.held.shape == (len(truth.objects),)
         np.testing.assert_array_equal(truth.motor_angle_rad,
                                       plant.data.qpos[plant.truth_index.rotor_q])
+
+
+def test_the_world_reads_the_truth_once_per_instant(generated):
+    """Two readers at one instant share one read; a step or a hand's change reads anew."""
+    import can
+
+    with can.Bus(interface="dwd-sim", channel="truth-once", plant="mujoco",
+                 generated=str(generated), ignore_config=True) as bus:
+        world, plant = bus.world, bus.unit.plant
+        world.attach(ARMS[0])
+        first = world.truth()
+        assert world.truth() is first
+        plant.advance(0.002)
+        stepped = world.truth()
+        assert stepped is not first and set(stepped.modules) == {ARMS[0]}
+        world.slip_wire(ARMS[0], compiled_wire(generated), 0.01)
+        assert world.truth() is not stepped
+
+
+def compiled_wire(generated) -> str:
+    from runtime.module import CompiledModule
+
+    with CompiledModule.load(generated / ARMS[0]) as m:
+        return m.body.wires[0].name

@@ -65,17 +65,10 @@ def wiring_of(compiled, name):
 
 def mujoco_plant(generated, module, q):
     """Links' M and joint damping in master coordinates, from the MJCF fragment."""
-    name = module.name
-    model = mujoco.MjModel.from_xml_path(str(generated / name / f"{name}.xml"))
-    data = mujoco.MjData(model)
-    q_joint = module["joints"](q)[0].copy()
-    J = np.zeros((model.nv, len(q)))
-    for k, joint_name in enumerate(module.body.joint_names):
-        joint = model.joint(joint_name)
-        data.qpos[joint.qposadr[0]] = q_joint[k]
-        master, ratio, _ = model.numeric(f"dwd/joint/{joint_name}").data
-        J[joint.dofadr[0], int(master)] = ratio
-    mujoco.mj_forward(model, data)
+    from tests.test_inertia import fragment, to_masters
+
+    model, data = fragment(generated, module.name)
+    J = to_masters(model, data, module, q)
     full = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, full)
     return J.T @ full @ J, J.T @ np.diag(model.dof_damping) @ J
