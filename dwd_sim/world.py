@@ -17,6 +17,7 @@ and wires).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -99,6 +100,12 @@ class SimWorld:
             truth = self._truth[1]
         self.cpu_s += time.thread_time() - started
         return truth
+
+    def config(self) -> dict[str, Any]:
+        """The simulator's effective settings (default_sim.yaml with the overrides) as plain
+        data: what a recording keeps of the world it ran in."""
+        with self._unit.lock:
+            return dataclasses.asdict(self._plant.cfg)
 
     def points(self, module: str) -> Any:
         """True 3×n positions of the module's generated `points` (`params.point_names`), in

@@ -172,6 +172,11 @@ class ControlStep:
     def l0(self) -> np.ndarray:
         return self._l0
 
+    @property
+    def tension_mode(self) -> bool:
+        """Tensions are commanded (a grasp, the calibration's hold): q_ref is not followed."""
+        return bool(self._mode.reshape(-1)[0])
+
     def command_tension(self, f_cmd_n: np.ndarray | float | None) -> None:
         """Tension mode with this wire tension (clamped to the limits); None: position mode."""
         if f_cmd_n is None:

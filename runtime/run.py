@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import signal
 import sys
 from collections.abc import Iterator
@@ -26,11 +27,15 @@ from runtime.motors.bus import open_bus
 from runtime.motors.driver import MotorUnitDriver
 from runtime.notes import Note, NoteSink
 from runtime.recording import Recorder, timestamped_path
+from runtime.recording.context import run_properties
 from runtime.robot import Robot
 from runtime.session import Session
 from runtime.session_recording import SessionRecorder
 
 DEFAULT_RATE_HZ = 500.0
+#: the recording keeps one row per ceil(rate / this) ticks (8 ms): ≤ 15 MB per simulated
+#: minute at 500 Hz with an arm and an end-effector (tests/test_recording_size.py)
+DEFAULT_RECORD_HZ = 125.0
 SIM_BUSES = ("sim", "sim-realtime")
 
 
@@ -47,6 +52,12 @@ class RunOptions:
     generated: Path = Path("generated")
     seed: int = 0
     record: Path | None = None  # the session's .rrd (None: not recorded)
+    record_hz: float = DEFAULT_RECORD_HZ  # at most this many rows a second in the .rrd
+
+    @property
+    def record_every(self) -> int:
+        """Ticks per recorded row (1: every tick)."""
+        return max(1, math.ceil(self.rate_hz / self.record_hz - 1e-9))
 
 
 def add_run_arguments(ap: argparse.ArgumentParser) -> None:
@@ -70,6 +81,10 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
     rec.add_argument("--record", type=Path, metavar="FILE.rrd",
                      help="record the session there (default: a new logs/session-<time>.rrd)")
     rec.add_argument("--no-record", action="store_true", help="do not record the session")
+    ap.add_argument("--record-hz", type=float, default=DEFAULT_RECORD_HZ, metavar="HZ",
+                    help=f"rows per second in the recording (default {DEFAULT_RECORD_HZ:g}: "
+                         "one per ceil(rate/HZ) ticks, the loop's worst tick kept; give the "
+                         "control rate to record every tick)")
 
 
 def options_from(args: argparse.Namespace) -> RunOptions:
@@ -81,8 +96,10 @@ def options_from(args: argparse.Namespace) -> RunOptions:
     if args.sim_config is not None and not args.sim_config.is_file():
         raise ConfigError(f"--sim-config {args.sim_config}: no such file")
     record = None if args.no_record else (args.record or timestamped_path("logs"))
+    if not args.record_hz > 0:
+        raise ConfigError(f"--record-hz {args.record_hz:g}: give a rate > 0 Hz")
     return RunOptions(args.bus, float(args.rate), args.can_log, args.sim_config,
-                      args.generated, args.seed, record)
+                      args.generated, args.seed, record, float(args.record_hz))
 
 
 @contextlib.contextmanager
@@ -124,8 +141,12 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
                            notes=lambda n: None)
         session = Session(bus, driver, robot, loop, catalog, sinks, opts.seed)
         if rec is not None:
+            context = run_properties(seed=opts.seed, rate_hz=opts.rate_hz, bus=opts.bus,
+                                     realtime=opts.bus != "sim",
+                                     sim_config_file=str(opts.sim_config or ""),
+                                     record_every=opts.record_every)
             recorder = SessionRecorder(rec, session, truth_every=1 if opts.bus == "sim" else max(
-                1, round(opts.rate_hz / 100)))
+                1, round(opts.rate_hz / 100)), context=context)
             recorder.attach_to(session)
             session.recording = recorder
             stack.callback(recorder.close)
@@ -139,7 +160,7 @@ def _open_recorder(opts: RunOptions) -> Recorder | None:
     opts.record.parent.mkdir(parents=True, exist_ok=True)
     # lock-step: simulated time may wait for the writer; real time: the loop never waits
     return Recorder.open(opts.record, recording_name=opts.record.stem,
-                         wait_when_behind=opts.bus == "sim")
+                         wait_when_behind=opts.bus == "sim", every=opts.record_every)
 
 
 @contextlib.contextmanager

@@ -1,34 +1,100 @@
-"""Reading a recording back with `rerun.chunk.RrdReader`: rows, values, blueprint views."""
+"""Reading a recording back with `rerun.chunk.RrdReader`: series, values, blueprint views.
+
+The writer stores the recorder's columns that share a plot as the instances
+of one entity (`paths.series`), and of a run of equal values only its first
+and last row (`batches.thin`). These helpers undo both, from what the file
+says: each entity's static `dwd_columns` names its instances.
+"""
 
 from __future__ import annotations
 
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 from rerun.chunk import RrdReader
 
+from runtime.recording.batches import held
+
 #: (view class, name, origin) the default blueprint must hold for tests/recording_session.py
 EXPECTED_VIEWS = {
-    ("TimeSeries", "shoulder", "/rigid_arm/joints/shoulder"),
-    ("TimeSeries", "elbow", "/rigid_arm/joints/elbow"),
-    ("TimeSeries", "close", "/parallel_gripper/joints/close"),
-    ("TimeSeries", "w_b tension", "/rigid_arm/wires/w_b"),
-    ("TimeSeries", "w_close length", "/parallel_gripper/wires/w_close"),
-    ("TimeSeries", "m4 torque", "/motors/m4"),
-    ("TimeSeries", "m2 temperature", "/motors/m2"),
-    ("TimeSeries", "estimator", "/rigid_arm/estimator"),
-    ("TimeSeries", "tension QP", "/parallel_gripper/qp"),
+    ("TimeSeries", "shoulder (rad)", "/rigid_arm/joints/shoulder"),
+    ("TimeSeries", "elbow error (rad)", "/rigid_arm/joints/elbow"),
+    ("TimeSeries", "close (m)", "/parallel_gripper/joints/close"),
+    ("TimeSeries", "w_b tension (N)", "/rigid_arm/wires/w_b"),
+    ("TimeSeries", "w_close length (m)", "/parallel_gripper/wires/w_close"),
+    ("TimeSeries", "w_a residual (m)", "/rigid_arm/wires/w_a"),
+    ("TimeSeries", "m4 torque (N·m)", "/motors/m4"),
+    ("TimeSeries", "m2 temperature (°C)", "/motors/m2"),
+    ("TimeSeries", "m1 velocity (rad/s)", "/motors/m1"),
+    ("TimeSeries", "estimator residual (m)", "/rigid_arm/estimator"),
+    ("TimeSeries", "estimator iterations", "/rigid_arm/estimator"),
+    ("TimeSeries", "unmet torque (N·m)", "/parallel_gripper/qp"),
     ("StateTimeline", "rigid_arm state", "/rigid_arm/state"),
     ("StateTimeline", "parallel_gripper state", "/parallel_gripper/state"),
-    ("3D", "3D", "/world"),
-    ("TimeSeries", "loop timing", "/loop"),
+    ("StateTimeline", "phases", "/phases"),
+    ("3D", "3D (m)", "/world"),
+    ("TimeSeries", "loop timing (µs)", "/loop"),
     ("TextLog", "log", "/log"),
 }
 
 
+def _columns(reader: RrdReader) -> dict[str, list[str]]:
+    """entity -> the recorder columns its instances are, from its static `dwd_columns`."""
+    out = {}
+    for chunk in reader.stream().to_chunks():
+        if not chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        key = next((n for n in batch.schema.names if n.endswith("dwd_columns")), None)
+        if key is not None:
+            names = batch.column(key).to_pylist()[-1]
+            out[chunk.entity_path] = [f"{chunk.entity_path.rsplit('/', 1)[0]}/{n}"
+                                      if not chunk.entity_path.endswith("/units")
+                                      else f"{chunk.entity_path}/{n}" for n in names]
+    return out
+
+
+def read_series(path: Path, timeline: str = "sim_time") -> dict[str, tuple[np.ndarray,
+                                                                            np.ndarray]]:
+    """recorder column -> (times s, values) of the rows the file keeps, in time order."""
+    reader = RrdReader(path)
+    columns = _columns(reader)
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
+    for chunk in reader.stream().to_chunks():
+        if chunk.is_static or chunk.entity_path not in columns:
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if "Scalars:scalars" not in names:
+            continue
+        times = batch.column(names.index(timeline)).cast(pa.int64()).to_numpy() / 1e9
+        values = np.array(batch.column(names.index("Scalars:scalars")).to_pylist(), float)
+        for k, col in enumerate(columns[chunk.entity_path]):
+            parts[col].append((times, values[:, k]))
+    out = {}
+    for col, got in parts.items():
+        t = np.concatenate([a for a, _ in got])
+        v = np.concatenate([b for _, b in got])
+        order = np.argsort(t, kind="stable")
+        out[col] = (t[order], v[order])
+    return out
+
+
+def read_scalars(path: Path, column: str, timeline: str = "sim_time") -> dict[float, float]:
+    """time (s) -> value of the kept rows of one recorder column."""
+    t, v = read_series(path, timeline).get(column, (np.zeros(0), np.zeros(0)))
+    return dict(zip(t.tolist(), v.tolist(), strict=True))
+
+
+def values_at(series: tuple[np.ndarray, np.ndarray], times_s: np.ndarray) -> np.ndarray:
+    """The column's value at every given tick (each kept row held until the next)."""
+    return held(series[0], series[1], np.asarray(times_s, float))
+
+
 def read_rows(path: Path) -> dict[str, int]:
-    """Temporal rows per entity of the file's recording (static rows left out)."""
+    """Temporal rows per entity in the file (static rows left out)."""
     rows: dict[str, int] = defaultdict(int)
     for chunk in RrdReader(path).stream().to_chunks():
         if not chunk.is_static:
@@ -36,19 +102,22 @@ def read_rows(path: Path) -> dict[str, int]:
     return dict(rows)
 
 
-def read_scalars(path: Path, entity: str, timeline: str = "sim_time") -> dict[float, float]:
-    """time (s) -> value of one scalar entity."""
-    out = {}
+def read_components(path: Path, entity: str, component: str) -> list[tuple[float | None,
+                                                                           object]]:
+    """(time s or None for static, value) of one component of one entity, in file order."""
+    out = []
     for chunk in RrdReader(path).stream().to_chunks():
-        if chunk.entity_path != entity or chunk.is_static:
+        if chunk.entity_path != entity:
             continue
         batch = chunk.to_record_batch()
-        names = batch.schema.names
-        if "Scalars:scalars" not in names:
+        if component not in batch.schema.names:
             continue
-        times = batch.column(names.index(timeline)).cast(pa.int64()).to_numpy()
-        values = batch.column(names.index("Scalars:scalars")).to_pylist()
-        out.update({t / 1e9: v[0] for t, v in zip(times, values, strict=True)})
+        values = batch.column(component).to_pylist()
+        if chunk.is_static or "sim_time" not in batch.schema.names:
+            out += [(None, v) for v in values]
+        else:
+            times = batch.column("sim_time").cast(pa.int64()).to_numpy() / 1e9
+            out += list(zip(times.tolist(), values, strict=True))
     return out
 
 

@@ -91,3 +91,15 @@ class ColumnTable:
                 return at
             at = s + length
         return at
+
+
+def flat_view(source: np.ndarray, n: int, prefix: str) -> np.ndarray:
+    """`source` as a 1-D view of n values (never a copy: the recorder must see its updates)."""
+    if not isinstance(source, np.ndarray) or source.size != n:
+        raise ValueError(f"scalars({prefix!r}): source must be an array of {n} values, got "
+                         f"{getattr(source, 'shape', type(source).__name__)}")
+    flat = source.reshape(-1)
+    if not np.shares_memory(flat, source):
+        raise ValueError(f"scalars({prefix!r}): source must be contiguous (a copy would not "
+                         "see the loop's updates)")
+    return flat

@@ -2,11 +2,19 @@
 
 A person looking for a signal finds it where the robot has it:
 `/{module}/joints/{master}/{q_ref,q_hat,q_true}` (and `.../units/{joint}` for
-each physical joint reduced to its master), `/{module}/wires/{wire}/{f_ref,
-f_meas,dl_meas,H_qhat}`, `/motors/{motor}/{torque_cmd,torque_meas,angle,
-velocity,temperature}`, `/{module}/estimator/…`, `/{module}/qp/…`,
-`/{module}/state`, `/log`, `/loop/{tick_us,period_us}` and the 3D drawings
+each physical joint reduced to its master), the errors
+`/{module}/joints/{master}/{qhat_minus_q,qref_minus_qhat}`,
+`/{module}/wires/{wire}/{f_ref,f_meas,dl_meas,H_qhat,residual}`,
+`/motors/{motor}/{torque_cmd,torque_meas,angle,velocity,temperature}`,
+`/{module}/estimator/…`, `/{module}/qp/…`, `/{module}/state`, `/log`,
+`/phases`, `/loop/{tick_us,period_us}` and the 3D drawings
 `/world/{module}/estimate` and `/world/{module}/truth`.
+
+Those are the recorder's column names. In the file, the columns that are drawn
+in one plot share one entity, one value each per row (`series`): e.g.
+`/{module}/joints/{master}/q` holds q_ref, q̂ and q, and `.../error` both
+errors — a row's time and id are stored once for all of them, which is most
+of what a scalar costs in a rerun file.
 """
 
 from __future__ import annotations
@@ -14,12 +22,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 JOINT_FIELDS = ("q_ref", "q_hat", "q_true")
-WIRE_FIELDS = ("f_ref", "f_meas", "dl_meas", "H_qhat")
+ERROR_FIELDS = ("qhat_minus_q", "qref_minus_qhat")  # q̂ − q (simulation), q_ref − q̂
+WIRE_FIELDS = ("f_ref", "f_meas", "dl_meas", "H_qhat", "residual")  # residual: l − l0 − H(q̂)
 MOTOR_FIELDS = ("torque_cmd", "torque_meas", "angle", "velocity", "temperature")
 ESTIMATOR_FIELDS = ("residual", "iterations", "converged")
 QP_FIELDS = ("tau_unmet", "qp_ok")
 LOOP_FIELDS = ("tick_us", "period_us")
 LOG = "/log"
+PHASES = "/phases"
 LOOP = "/loop"
 MOTORS = "/motors"
 WORLD = "/world"
@@ -70,3 +80,22 @@ def drawing(module: str, truth: bool = False) -> str:
 def across(parents: Sequence[str], field: str) -> tuple[str, ...]:
     """One field under several parents: the columns of a block filled from one array."""
     return tuple(entity(p, field) for p in parents)
+
+
+#: column leaf -> the series (entity) it is drawn in, beside its parent's other leaves
+SERIES = {"q_ref": "q", "q_hat": "q", "q_true": "q",
+          "qhat_minus_q": "error", "qref_minus_qhat": "error",
+          "f_ref": "tension", "f_meas": "tension", "dl_meas": "length", "H_qhat": "length",
+          "torque_cmd": "torque", "torque_meas": "torque",
+          "tick_us": "timing", "period_us": "timing"}
+
+
+def series(column: str) -> tuple[str, str]:
+    """(entity in the file, instance name) of a recorder column: `…/shoulder/q_hat` is
+    instance q_hat of `…/shoulder/q`; `…/close/units/jaw_left_j0` is one of
+    `…/close/units`; a leaf with no series of its own is an entity alone."""
+    parent, _, leaf = column.rpartition("/")
+    if parent.rsplit("/", 1)[-1] == "units":
+        return parent, leaf
+    group = SERIES.get(leaf)
+    return (f"{parent}/{group}", leaf) if group else (column, leaf)

@@ -6,8 +6,8 @@ rerun and nothing the control process happens to have loaded). Per tick the
 loop fills `ScalarBlock.row`s and calls `end_tick(t_s)`, which copies the
 current row into a block slot shared with the writer (one numpy copy). About
 every `block_s` of wall time, or when the slot is full, the slot is handed to
-the writer with a 13-byte message; the writer turns it into one columnar
-record batch, writes it and flushes the file, then gives the slot back.
+the writer with a 13-byte message; the writer copies the rows out and gives
+the slot back, and writes each second of the timeline as one column per entity.
 
 If the writer falls behind and no slot is free, ticks are dropped, counted and
 reported in one warning when it catches up (what was handed over is kept). If
@@ -35,10 +35,9 @@ import numpy as np
 from runtime.errors import ConfigError
 from runtime.recording import lifecycle
 from runtime.recording import transport as tp
-from runtime.recording.columns import ColumnTable, ScalarBlock
+from runtime.recording.columns import ColumnTable, ScalarBlock, flat_view
+from runtime.recording.items import ItemsMixin
 from runtime.recording.layout import RecordingLayout
-from runtime.recording.paths import LOG, entity
-from runtime.recording.paths import state as state_path
 from runtime.recording.writer_process import RecorderError, check_new_rrd, start_writer
 
 __all__ = ["Recorder", "RecorderError", "RecorderStats"]
@@ -46,7 +45,6 @@ __all__ = ["Recorder", "RecorderError", "RecorderStats"]
 log = logging.getLogger(__name__)
 
 TRANSPORTS = ("shm", "pipe")
-LEVELS = ("TRACE", "DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
 
 
 @dataclass(slots=True)
@@ -61,7 +59,7 @@ class RecorderStats:
     writer_died: bool = False
 
 
-class Recorder:
+class Recorder(ItemsMixin):
     """One `.rrd` and its writer process; use `Recorder.open(path, …)` as a context manager."""
 
     def __init__(self, path: Path, *, proc: subprocess.Popen, cmd_fd: int, ret_fd: int,
@@ -87,6 +85,7 @@ class Recorder:
         self._n = -1  # rows in the current slot; -1: no slot (dropping, dead or closed)
         self._drop_from: float | None = None
         self._dead = self._closing = self._closed = False
+        self._flushed = 0  # FLUSHED answers received
         self._acquire()
         lifecycle.register(self)
 
@@ -97,26 +96,29 @@ class Recorder:
              recording_name: str | None = None, timeline: str = "sim_time",
              block_s: float = 0.1, block_rows: int = 1024, max_columns: int = 512,
              slots: int = 16, transport: str = "shm", wait_when_behind: bool = False,
-             max_items: int = 20_000, start_timeout_s: float = 30.0) -> Recorder:
+             max_items: int = 20_000, start_timeout_s: float = 30.0,
+             every: int = 1) -> Recorder:
         """Start the writer on a new `.rrd` (refused if the file exists: nothing is overwritten).
 
         A block is handed over every `block_s` of wall time or `block_rows`
         ticks. `wait_when_behind=True` is for lock-step runs only: when every
         slot is with the writer, the tick waits for one instead of dropping
-        (simulated time waits too); a real-time loop keeps the default.
+        (simulated time waits too); a real-time loop keeps the default. `every` = k keeps
+        one row per k ticks in the file (the writer's `batches.reduce`).
         """
         path = Path(path)
         check_new_rrd(path)
         if transport not in TRANSPORTS:
             raise ConfigError(f"recorder transport {transport!r}: use one of {TRANSPORTS}")
-        if not (0 < slots < tp.READY and block_rows > 0 and max_columns > 0 and block_s > 0):
-            raise ConfigError("recorder: need 0 < slots < 255, block_rows > 0, max_columns > 0, "
+        if not (0 < slots < tp.FLUSHED and block_rows > 0 and max_columns > 0 and block_s > 0):
+            raise ConfigError("recorder: need 0 < slots < 254, block_rows > 0, max_columns > 0, "
                               "block_s > 0")
         shared = tp.SlotFile.create(slots, block_rows, max_columns) if transport == "shm" else None
         try:
             writer = start_writer(path, application_id=application_id,
                                   recording_name=recording_name or path.stem, timeline=timeline,
-                                  shared=shared, start_timeout_s=start_timeout_s)
+                                  shared=shared, start_timeout_s=start_timeout_s,
+                                  every=max(1, int(every)))
         except BaseException:
             if shared:
                 shared.close()
@@ -143,7 +145,7 @@ class Recorder:
         `end_tick` — then the loop has nothing to do for these columns.
         """
         if source is not None:
-            source = _flat_view(source, len(names), prefix)
+            source = flat_view(source, len(names), prefix)
         self._flush_block()
         start, paths = self._table.allocate(prefix, names)
         block = ScalarBlock(paths, start, self._table.current[start : start + len(paths)],
@@ -178,32 +180,6 @@ class Recorder:
         self._n = n
         if n == self._rows or time.perf_counter() >= self._due:
             self._hand_off()
-
-    def event(self, t_s: float, text: str, level: str = "INFO") -> None:
-        """A line of the text log (/log): operator commands, refusals, engagement, faults."""
-        if level not in LEVELS:
-            raise ValueError(f"log level {level!r}: use one of {LEVELS}")
-        self._item(("log", t_s, LOG, str(text), level))
-
-    def state(self, t_s: float, module: str, state: str) -> None:
-        """The module entered `state` (FREE, ATTACH, CALIBRATE, CONTROL): its state timeline."""
-        self._item(("state", t_s, state_path(module), str(state)))
-
-    def points3d(self, t_s: float, path: str, points_3xn: np.ndarray,
-                 strips: Sequence[tuple[str, Sequence[int]]] | None = None) -> None:
-        """A 3D drawing (~30 Hz): points (3×N, copied) and line strips as (name, column indices).
-
-        `strips` is remembered per path; pass the same object again (or None) to reuse it.
-        """
-        p = np.array(points_3xn, dtype=np.float32)
-        if p.ndim != 2 or p.shape[0] != 3:
-            raise ValueError(f"points3d {path}: points must be 3×N, got shape {p.shape}")
-        path = entity(path)
-        send = None
-        if strips is not None and self._strips_sent.get(path) is not strips:
-            self._strips_sent[path] = strips
-            send = tuple((str(name), tuple(int(i) for i in idx)) for name, idx in strips)
-        self._item(("points", t_s, path, p, send))
 
     def layout(self, modules: Sequence[Mapping[str, Any]], motors: Sequence[str]) -> None:
         """The default blueprint from the attached modules and the motors (send again on change)."""
@@ -260,10 +236,15 @@ class Recorder:
         if self._shared is None:
             raise ValueError("sync() needs the shm transport (the pipe transport has no acks)")
         self._flush_block()
+        self._send_items()
+        want = self._flushed + 1
+        if not self._outbox.put(tp.frame(tp.Kind.FLUSH, b"")):
+            return False
         self._outbox.drain()
         deadline = time.monotonic() + timeout_s
         held = 1 if self._slot >= 0 else 0
-        while self._usable() and len(self._free) + held < self._slotfile.slots:
+        while self._usable() and (self._flushed < want
+                                  or len(self._free) + held < self._slotfile.slots):
             left = deadline - time.monotonic()
             if left <= 0:
                 return False
@@ -375,6 +356,9 @@ class Recorder:
         if got is None:
             self._writer_gone()
             return
+        if tp.FLUSHED in got:
+            self._flushed += got.count(tp.FLUSHED)
+            got = got.replace(bytes([tp.FLUSHED]), b"")
         if self._shared is not None:
             self._free.extend(got)
         self._outbox.pump()
@@ -412,14 +396,3 @@ class Recorder:
         self._drop_from = None
         return True
 
-
-def _flat_view(source: np.ndarray, n: int, prefix: str) -> np.ndarray:
-    """`source` as a 1-D view of n values (never a copy: the recorder must see its updates)."""
-    if not isinstance(source, np.ndarray) or source.size != n:
-        raise ValueError(f"scalars({prefix!r}): source must be an array of {n} values, got "
-                         f"{getattr(source, 'shape', type(source).__name__)}")
-    flat = source.reshape(-1)
-    if not np.shares_memory(flat, source):
-        raise ValueError(f"scalars({prefix!r}): source must be contiguous (a copy would not "
-                         "see the loop's updates)")
-    return flat

@@ -1,11 +1,14 @@
 """How each kind of signal looks, chosen by its entity's last name (writer side).
 
-Reference and estimate are told apart the same way everywhere: references
-grey, estimates and measurements blue, simulated truth orange.
+One colour for each role in every view: references (and commands) grey,
+estimates (q̂, H(q̂) and what judges them) blue, the simulator's truth
+orange, measurements (the motors' replies) green; the physical units of an
+underactuated master in a purple of their own; flags and counts apart.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import rerun as rr
@@ -16,41 +19,48 @@ ORANGE = (255, 127, 14)
 GREEN = (44, 160, 44)
 RED = (214, 39, 40)
 PURPLE = (148, 103, 189)
+BROWN = (140, 86, 75)
+UNIT = (*PURPLE, 110)  # one physical joint of a master, many at once: translucent
+
+REFERENCE, ESTIMATE, TRUTH, MEASURED = GREY, BLUE, ORANGE, GREEN
 
 #: leaf name -> (legend name, colour, line width)
 _SERIES = {
-    "q_ref": ("q_ref", GREY, 2.0),
-    "q_hat": ("q̂", BLUE, 3.0),  # under the thinner truth, still visible where they agree
-    "q_true": ("q (sim)", ORANGE, 1.5),
-    "f_ref": ("f_ref", GREY, 2.0),
-    "f_meas": ("f measured", BLUE, 1.5),
-    "dl_meas": ("l − l0 measured", BLUE, 2.0),
-    "H_qhat": ("H(q̂)", GREEN, 1.5),
-    "torque_cmd": ("torque commanded", GREY, 2.0),
-    "torque_meas": ("torque measured", BLUE, 1.5),
-    "angle": ("angle", BLUE, 1.5),
-    "velocity": ("velocity", PURPLE, 1.5),
-    "temperature": ("temperature", RED, 1.5),
-    "residual": ("residual", BLUE, 1.5),
+    "q_ref": ("q_ref", REFERENCE, 2.0),
+    "q_hat": ("q̂", ESTIMATE, 3.0),  # under the thinner truth, still visible where they agree
+    "q_true": ("q (sim)", TRUTH, 1.5),
+    "qhat_minus_q": ("q̂ − q", ESTIMATE, 1.5),
+    "qref_minus_qhat": ("q_ref − q̂", REFERENCE, 1.5),
+    "f_ref": ("f_ref", REFERENCE, 2.0),
+    "f_meas": ("f measured", MEASURED, 1.5),
+    "dl_meas": ("l − l0 measured", MEASURED, 2.0),
+    "H_qhat": ("H(q̂)", ESTIMATE, 1.5),
+    "residual": ("residual", ESTIMATE, 1.5),
+    "torque_cmd": ("commanded", REFERENCE, 2.0),
+    "torque_meas": ("measured", MEASURED, 1.5),
+    "angle": ("angle", MEASURED, 1.5),
+    "velocity": ("velocity", MEASURED, 1.5),
+    "temperature": ("temperature", MEASURED, 1.5),
     "iterations": ("iterations", PURPLE, 1.5),
     "converged": ("converged", GREEN, 1.5),
     "tau_unmet": ("unmet torque", RED, 1.5),
     "qp_ok": ("qp_ok", GREEN, 1.5),
-    "tick_us": ("tick µs", BLUE, 1.0),
-    "period_us": ("period µs", GREY, 1.0),
+    "tick_us": ("tick", ESTIMATE, 1.0),
+    "period_us": ("period", REFERENCE, 1.0),
 }
 
 
-def series_style(path: str) -> rr.SeriesLines | None:
-    """Legend name, colour and width for a scalar entity, or None for rerun's defaults."""
-    parts = path.strip("/").split("/")
-    if len(parts) >= 2 and parts[-2] == "units":  # one physical joint beside its master
-        return rr.SeriesLines(names=parts[-1], colors=(*ORANGE, 90), widths=1.0)
-    style = _SERIES.get(parts[-1])
-    if style is None:
-        return None
-    name, color, width = style
-    return rr.SeriesLines(names=name, colors=color, widths=width)
+def series_style(entity: str, instances: Sequence[str]) -> rr.SeriesLines:
+    """Legend names, colours and widths of an entity's instances (recorder column leaves)."""
+    units = entity.rstrip("/").endswith("/units")
+    names, colors, widths = [], [], []
+    for leaf in instances:
+        name, color, width = (leaf, UNIT, 1.0) if units else _SERIES.get(leaf, (leaf, BROWN,
+                                                                                 1.5))
+        names.append(name)
+        colors.append(color)
+        widths.append(width)
+    return rr.SeriesLines(names=names, colors=colors, widths=widths)
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,7 +2,8 @@
 
 Two pipes and one shared memory file. The command pipe carries framed
 messages (`kind`, length, payload); the return pipe carries one byte per
-block slot the writer has finished reading (plus a first `READY` byte). Tick
+block slot the writer has finished reading (plus a first `READY` byte, and a
+`FLUSHED` byte answering each `FLUSH`: everything before it is in the file). Tick
 data never crosses a pipe in the default `shm` transport: blocks are written
 in place into slots of a memfd both processes map, and a hand-off is a
 13-byte message naming the slot. The `pipe` transport sends the block's bytes
@@ -28,14 +29,17 @@ HEADER = struct.Struct("<BI")  # kind, payload length
 BLOCK_REF = struct.Struct("<IIII")  # slot, schema version, rows, width
 BLOCK_INLINE = struct.Struct("<III")  # schema version, rows, width; then times, then data
 READY = 0xFF
+FLUSHED = 0xFE  # slots are numbered below this
 
 
 class Kind(IntEnum):
     SCHEMA = 1  # pickled (version, ((column, entity path), ...))
     BLOCK = 2  # BLOCK_REF: the rows are in a shared slot
     BLOCK_BYTES = 3  # BLOCK_INLINE + float64 times + float64 rows
-    ITEMS = 4  # pickled list of low-rate items (events, states, 3D drawings)
+    ITEMS = 4  # pickled list of low-rate items (events, states, 3D drawings, clears,
+    #            properties, documents)
     LAYOUT = 5  # pickled layout dict: the blueprint to send
+    FLUSH = 6  # no payload: write what is held back and answer FLUSHED
 
 
 def frame(kind: Kind, payload: bytes) -> bytes:

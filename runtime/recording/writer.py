@@ -1,12 +1,14 @@
 """The recorder's writer process: `python -m runtime.recording.writer` (started by `Recorder`).
 
 It owns the `.rrd`. Blocks of ticks arrive as slots of shared memory (or as
-bytes); each becomes one Arrow record batch — every column of the block, one
-entity each, on the recording's timeline — sent with one call and flushed to
-the file, so a kill of this process loses at most the block in hand. Events,
-states and 3D drawings are logged one by one (they come at a few per tick at
-most). The stream ends at end of file on the command pipe: then the file is
-finished (footer and all) and the process exits.
+bytes); their rows are copied out (the slot goes back at once) and held until
+a whole second of the timeline is in (`batches`), then sent as one column per
+entity (`send_columns`: one chunk of ~1 s each) and flushed to the file, so
+a kill of this process loses at most the last second; `FLUSH` (the control
+side's `sync`) writes what is held. Events, states and 3D drawings are logged
+one by one (they come at a few per tick at most) and batched by rerun. The
+stream ends at end of file on the command pipe: then the file is finished
+(footer and all) and the process exits.
 
 It ignores Ctrl-C (the control process closes it); SIGTERM makes it finish
 the file with what it has received and exit.
@@ -25,21 +27,24 @@ from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 import numpy as np
-import pyarrow as pa
 import rerun as rr
 
 from runtime.recording import paths
 from runtime.recording import transport as tp
+from runtime.recording.batches import MAX, MIN, SAMPLE, WindowBuffer, reduce, thin
 from runtime.recording.blueprint import blueprint, state_configuration
 from runtime.recording.layout import RecordingLayout
 from runtime.recording.style import drawing_style, series_style
 
 log = logging.getLogger("dwd.recorder.writer")
 
-SCALAR_META = {"rerun:kind": "data", "rerun:archetype": "rerun.archetypes.Scalars",
-                "rerun:component": "Scalars:scalars",
-                "rerun:component_type": "rerun.components.Scalar"}
-
+#: the timeline span of one chunk per entity
+WINDOW_S = 1.0
+#: the order of a series' instances (the rest by name): the same in every layout
+ORDER = {leaf: k for k, leaf in enumerate(paths.SERIES)}
+#: what one row of `every` ticks keeps of a column (batches.reduce), by its leaf
+REDUCE = {"tick_us": MAX, "period_us": MAX, "iterations": MAX, "tau_unmet": MAX,
+          "converged": MIN, "qp_ok": MIN}
 
 #: a block's flush takes milliseconds; one that takes this long is a sink that stopped
 FLUSH_TIMEOUT_S = 5.0
@@ -50,22 +55,33 @@ class _Stop(Exception):
 
 
 @dataclass(frozen=True, slots=True)
+class _Series:
+    entity: str
+    rows: np.ndarray  # its columns' rows in the schema's column block
+    instances: tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True)
 class _Schema:
-    columns: np.ndarray  # column index of each live entity
-    arrow: pa.Schema
+    columns: np.ndarray  # column index of each live recorder column
+    series: tuple[_Series, ...]
+    how: np.ndarray  # per column: batches.SAMPLE, MAX or MIN
 
 
 class Writer:
     """Turns the control side's messages into rerun calls on one recording stream."""
 
     def __init__(self, rec: rr.RecordingStream, timeline: str, slots: tp.SlotFile | None,
-                 ret_fd: int, path: str | None = None) -> None:
+                 ret_fd: int, path: str | None = None, every: int = 1) -> None:
         self.rec, self.timeline, self.slots, self.ret_fd = rec, timeline, slots, ret_fd
+        self.every = every  # keep one row per this many ticks (batches.reduce)
         self.path = path
         self._sizes = [0, 0]  # the file's size after the last two blocks
         self._schemas: dict[int, _Schema] = {}
-        self._styled: set[str] = set()
+        self._held: tuple[_Schema, WindowBuffer] | None = None
+        self._styled: dict[str, tuple[str, ...]] = {}
         self._strips: dict[str, tuple] = {}
+        self._drawn: dict[str, list] = {}
         self._states: set[str] = set()
 
     def handle(self, kind: int, payload: bytes) -> None:
@@ -90,37 +106,71 @@ class Writer:
         elif kind == tp.Kind.LAYOUT:
             self._layout(pickle.loads(payload))
             self.rec.flush()
+        elif kind == tp.Kind.FLUSH:
+            self.write_held()
+            os.write(self.ret_fd, bytes([tp.FLUSHED]))
         else:
             raise ValueError(f"unknown message kind {kind}")
 
     def _schema(self, version: int, columns: tuple[tuple[int, str], ...]) -> None:
-        fields = [pa.field(self.timeline, pa.duration("ns"),
-                           metadata={"rerun:kind": "index", "rerun:index_name": self.timeline})]
-        fields += [pa.field(f"c{c}", pa.float64(), metadata={**SCALAR_META,
-                                                             "rerun:entity_path": path})
-                   for c, path in columns]
+        grouped: dict[str, list[tuple[int, str]]] = {}
+        for k, (_, path) in enumerate(columns):
+            entity, instance = paths.series(path)
+            grouped.setdefault(entity, []).append((k, instance))
+        for g in grouped.values():  # a fixed order, wherever the columns were allocated
+            g.sort(key=lambda x: (ORDER.get(x[1], len(ORDER)), x[1]))
+        series = tuple(_Series(e, np.array([k for k, _ in g], dtype=np.intp),
+                               tuple(i for _, i in g)) for e, g in grouped.items())
+        how = np.array([REDUCE.get(p.rsplit("/", 1)[-1], SAMPLE) for _, p in columns])
         self._schemas[version] = _Schema(np.array([c for c, _ in columns], dtype=np.intp),
-                                         pa.schema(fields))
-        for _, path in columns:
-            if path not in self._styled:
-                self._styled.add(path)
-                style = series_style(path)
-                if style is not None:
-                    self.rec.log(path, style, static=True)
+                                         series, how)
+        for s in series:
+            if self._styled.get(s.entity) != s.instances:
+                self._styled[s.entity] = s.instances
+                self.rec.log(s.entity, series_style(s.entity, s.instances),
+                             rr.AnyValues(dwd_columns=list(s.instances)), static=True)
 
     def _block(self, version: int, times: np.ndarray, data: np.ndarray, release: Any) -> None:
         schema = self._schemas[version]
+        if self._held is not None and self._held[0] is not schema:
+            self.write_held()  # the columns changed: what the old layout holds goes first
+        if self._held is None:
+            self._held = (schema, WindowBuffer(len(schema.columns), WINDOW_S))
         columns = data.T[schema.columns]  # a copy: one contiguous row per entity
         ns = np.round(times * 1e9).astype(np.int64)  # a copy of the time array, too
-        arrays = [pa.array(ns.view("timedelta64[ns]"), pa.duration("ns"))]
-        arrays += [pa.array(c) for c in columns]
-        self.rec.send_record_batch(pa.RecordBatch.from_arrays(arrays, schema=schema.arrow))
+        release()  # copied out: the slot goes back (and says so)
+        buffer = self._held[1]
+        buffer.add(ns, columns)
+        self._send(schema, buffer.complete())
+
+    def write_held(self) -> None:
+        """Send every row held back (a layout change, FLUSH, the end of the stream)."""
+        if self._held is not None:
+            schema, buffer = self._held
+            self._held = None
+            self._send(schema, buffer.drain())
+
+    def _send(self, schema: _Schema, windows: Any) -> None:
+        sent = False
+        for ns, columns in windows:
+            ns, columns = reduce(ns, columns, self.every, schema.how)
+            times = ns.view("timedelta64[ns]")
+            for s in schema.series:
+                values = columns[s.rows]  # instances × rows
+                keep = np.logical_or.reduce([thin(v) for v in values])
+                kept = values[:, keep].T  # rows × instances
+                self.rec.send_columns(
+                    s.entity, indexes=[rr.TimeColumn(self.timeline, duration=times[keep])],
+                    columns=rr.Scalars.columns(scalars=kept.ravel()).partition(
+                        np.full(len(kept), len(s.instances))))
+            sent = True
+        if not sent:
+            return
         try:
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except RuntimeError as e:  # the file sink stopped after a failed write, or hangs
             self._give_up(str(e))
         self._check_written()
-        release()  # the block is in the file: its slot goes back (and says so)
 
     def _check_written(self) -> None:
         """A flushed block always grows the file. rerun's file sink only logs a failed write
@@ -155,22 +205,35 @@ class Writer:
                 self._states.add(path)
                 self.rec.log(path, state_configuration(), static=True)
             self.rec.log(path, rr.StateChange(state=item[3]))
+        elif what == "phase":  # free titles: no fixed configuration, rerun's own colours
+            self.rec.log(path, rr.StateChange(state=item[3]))
         elif what == "points":
             points, strips = item[3].T, item[4]
             if strips is not None:
                 self._strips[path] = strips
             self._drawing(path, points, self._strips.get(path, ()))
+        elif what == "clear":
+            self.rec.log(path, rr.Clear(recursive=item[3]))
+        elif what == "document":
+            self.rec.log(path, rr.TextDocument(item[3], media_type=rr.MediaType.MARKDOWN))
+        elif what == "property":
+            self.rec.send_property(path, rr.AnyValues(**item[3]))
 
     def _drawing(self, path: str, points: np.ndarray, strips: tuple) -> None:
-        style = drawing_style(path)
-        lines = [points[list(idx)] for _, idx in strips if len(idx) >= 2]
-        kinds = [name for name, idx in strips if len(idx) >= 2]
-        parts: list[Any] = [rr.Points3D(points, radii=style.point_radius, colors=style.color)]
-        if lines:
-            parts.append(rr.LineStrips3D(
-                lines, colors=[style.link_color if k == "links" else style.color for k in kinds],
-                radii=[style.link_radius if k == "links" else style.wire_radius for k in kinds]))
-        self.rec.log(path, *parts)
+        """Line strips only (their corners are the points), colours and radii once (static):
+        a row holds the positions alone."""
+        drawn = [(name, idx) for name, idx in strips if len(idx) >= 2]
+        if self._drawn.get(path) != drawn:
+            self._drawn[path] = drawn
+            style = drawing_style(path)
+            links = [name == "links" for name, _ in drawn]
+            self.rec.log(path, rr.LineStrips3D.from_fields(
+                colors=[style.link_color if k else style.color for k in links],
+                radii=[style.link_radius if k else style.wire_radius for k in links]),
+                static=True)
+        if drawn:
+            self.rec.log(path, rr.LineStrips3D.from_fields(
+                strips=[points[list(idx)] for _, idx in drawn]))
 
     def _layout(self, layout: RecordingLayout) -> None:
         self.rec.log(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -202,6 +265,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--application-id", default="dwd")
     ap.add_argument("--recording-name", default="")
     ap.add_argument("--timeline", default="sim_time")
+    ap.add_argument("--every", type=int, default=1)
     ap.add_argument("--shm-fd", type=int)
     ap.add_argument("--slots", type=int, default=0)
     ap.add_argument("--rows", type=int, default=0)
@@ -230,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.recording_name:
         rec.send_recording_name(args.recording_name)
     os.write(args.ret_fd, bytes([tp.READY]))
-    writer = Writer(rec, args.timeline, slots, args.ret_fd, args.path)
+    writer = Writer(rec, args.timeline, slots, args.ret_fd, args.path, max(1, args.every))
     try:
         with os.fdopen(args.cmd_fd, "rb", buffering=1 << 20) as stream:
             for kind, payload in read_messages(stream):
@@ -240,6 +304,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # let the file be finished
         try:
+            writer.write_held()
             rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except RuntimeError as e:
             writer._give_up(str(e))

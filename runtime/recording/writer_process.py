@@ -35,7 +35,8 @@ class WriterProcess:
 
 
 def start_writer(path: Path, *, application_id: str, recording_name: str, timeline: str,
-                 shared: tp.SlotFile | None, start_timeout_s: float) -> WriterProcess:
+                 shared: tp.SlotFile | None, start_timeout_s: float,
+                 every: int = 1) -> WriterProcess:
     """The writer, started and ready (it has opened `path`); RecorderError if it is not."""
     cmd_r, cmd_w = os.pipe()
     ret_r, ret_w = os.pipe()
@@ -43,7 +44,7 @@ def start_writer(path: Path, *, application_id: str, recording_name: str, timeli
     argv = [sys.executable, "-m", "runtime.recording.writer", "--path", str(path),
             "--cmd-fd", str(cmd_r), "--ret-fd", str(ret_w),
             "--application-id", application_id, "--timeline", timeline,
-            "--recording-name", recording_name]
+            "--recording-name", recording_name, "--every", str(every)]
     if shared:
         argv += ["--shm-fd", str(shared.fd), "--slots", str(shared.slots), "--rows",
                  str(shared.rows), "--columns", str(shared.columns)]
