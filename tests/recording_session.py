@@ -98,7 +98,8 @@ def record_session(path: Path, generated: Path, seconds: float = 3.0, **open_kw)
     ticks = round(seconds * RATE_HZ)
     rng = np.random.default_rng(7)
     layout = tuple({"name": d.name, "kind": d.kind, "masters": list(d.masters),
-                    "wires": list(d.wires), "motors": list(d.motors)} for d in described)
+                    "wires": list(d.wires), "motors": list(d.motors),
+                    "units": [q.unit for q in mods[d.name].body.masters]} for d in described)
     sent = np.zeros((ticks, len(motors)))
     with Recorder.open(path, recording_name="test session", **open_kw) as rec, \
             open_bus("sim", seed=3) as bus, MotorUnitDriver(bus, unit) as driver:
@@ -111,6 +112,7 @@ def record_session(path: Path, generated: Path, seconds: float = 3.0, **open_kw)
         arm_strips = shapes.strips(arm.body.point_names, arm.body.links)
         for n in blocks:
             rec.event(0.0, f"attach {n}")
+        rec.phase(0.0, "attach: both modules")
         state = None
         q_true = {n: mods[n].body.calibration.q0.copy() for n in blocks}
         last = time.perf_counter()
@@ -141,10 +143,13 @@ def record_session(path: Path, generated: Path, seconds: float = 3.0, **open_kw)
                 b.q_ref.set(q_ref)
                 b.q_hat.set(q_hat)
                 b.q_true.set(q_true[n])
+                b.qhat_minus_q.set(q_hat - q_true[n])
+                b.qref_minus_qhat.set(q_ref - q_hat)
                 b.units.set(np.repeat(q_true[n], [len(j) for j in units.values()])
                             + rng.normal(0.0, 0.01 * half.mean(), b.units.row.size))
                 b.H_qhat.set(h_hat.ravel())
                 b.dl_meas.set(h_true.ravel() + rng.normal(0.0, 1e-5, h_true.size))
+                b.residual.set(b.dl_meas.row - b.H_qhat.row)
                 b.f_ref.set(f_ref)
                 b.f_meas.set(f_ref + rng.normal(0.0, 0.5, f_ref.size))
                 b.estimator.set((1e-9 * (1 + rng.random()), 3.0, 1.0))

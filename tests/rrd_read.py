@@ -89,8 +89,9 @@ def read_scalars(path: Path, column: str, timeline: str = "sim_time") -> dict[fl
 
 
 def values_at(series: tuple[np.ndarray, np.ndarray], times_s: np.ndarray) -> np.ndarray:
-    """The column's value at every given tick (each kept row held until the next)."""
-    return held(series[0], series[1], np.asarray(times_s, float))
+    """The column's value at every given tick (each kept row held until the next; a tick's
+    time is read back from whole nanoseconds, hence the 1 ns of slack)."""
+    return held(series[0], series[1], np.asarray(times_s, float) + 1e-9)
 
 
 def read_rows(path: Path) -> dict[str, int]:
@@ -143,3 +144,19 @@ def _views(reader: RrdReader, store: object) -> set[tuple[str, str, str]]:
                 views[chunk.entity_path][key] = batch.column(key).to_pylist()[-1][0]
     return {(v["ViewBlueprint:class_identifier"], v.get("ViewBlueprint:display_name", ""),
              v["ViewBlueprint:space_origin"]) for v in views.values()}
+
+
+def read_properties(path: Path) -> dict[str, dict[str, object]]:
+    """The recording's properties: name -> {key: value} (the last sent of each)."""
+    out: dict[str, dict[str, object]] = defaultdict(dict)
+    for chunk in RrdReader(path).stream().to_chunks():
+        if not chunk.entity_path.startswith("/__properties/"):
+            continue
+        name = chunk.entity_path.removeprefix("/__properties/")
+        batch = chunk.to_record_batch()
+        for key in batch.schema.names:
+            if key.startswith("rerun.") or key.startswith("RecordingInfo"):
+                continue
+            value = batch.column(key).to_pylist()[-1]
+            out[name][key] = value[0] if isinstance(value, list) and len(value) == 1 else value
+    return dict(out)

@@ -18,7 +18,15 @@ from runtime.recording import Recorder, paths, timestamped_path
 from runtime.recording.bench import bench_recorder, bench_writer_apis
 from tests.conftest import ROOT
 from tests.recording_session import record_session
-from tests.rrd_read import EXPECTED_VIEWS, blueprint_views, read_rows, read_scalars
+from tests.rrd_read import (
+    EXPECTED_VIEWS,
+    blueprint_views,
+    read_components,
+    read_rows,
+    read_scalars,
+    read_series,
+    values_at,
+)
 from tests.test_runtime_boundary import FORBIDDEN
 
 pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")  # a killed writer
@@ -37,34 +45,72 @@ def session(generated, tmp_path_factory):
     return record_session(tmp_path_factory.mktemp("rec") / "session.rrd", generated, 2.0)
 
 
-def test_every_entity_has_a_row_per_tick(session):
-    rows = read_rows(session.path)
-    missing = [p for p in session.scalar_paths if p not in rows]
+def test_every_column_covers_every_tick(session):
+    """Each column's kept rows run from the first tick to the last (a run of equal values
+    keeps its ends); the per-plot series and the low-rate entities are there."""
+    series = read_series(session.path)
+    missing = [p for p in session.scalar_paths if p not in series]
     assert missing == []
-    assert {p: rows[p] for p in session.scalar_paths} == {p: session.ticks
-                                                         for p in session.scalar_paths}
-    expected = {*(f"{paths.joint(m, q)}/{f}" for m, *_ in [("rigid_arm",)]
-                  for q in ("shoulder", "elbow") for f in paths.JOINT_FIELDS),
+    last = (session.ticks - 1) / 500
+    for p in session.scalar_paths:
+        t, _ = series[p]
+        assert t[0] == 0.0 and t[-1] == pytest.approx(last, abs=1e-9), p
+        assert len(t) <= session.ticks and len(set(t.tolist())) == len(t), p
+    expected = {*(f"{paths.joint('rigid_arm', q)}/{f}" for q in ("shoulder", "elbow")
+                  for f in (*paths.JOINT_FIELDS, *paths.ERROR_FIELDS)),
                 *(f"{paths.wire('parallel_gripper', 'w_close')}/{f}" for f in paths.WIRE_FIELDS),
                 *(f"{paths.motor(m)}/{f}" for m in session.motors for f in paths.MOTOR_FIELDS),
                 "/rigid_arm/estimator/residual", "/rigid_arm/qp/qp_ok", "/loop/tick_us",
                 "/parallel_gripper/joints/close/units/jaw_left_j0"}
     assert expected <= set(session.scalar_paths)
-    assert rows[paths.LOG] >= 5 and rows["/rigid_arm/state"] == 4
+    rows = read_rows(session.path)
+    assert rows[paths.LOG] >= 5 and rows["/rigid_arm/state"] == 4 and rows[paths.PHASES] == 1
     assert all(rows[d] == rows[session.drawings[0]] > 30 for d in session.drawings)
+    # the columns of one plot are one entity of the file, with its instances named
+    assert rows["/rigid_arm/joints/shoulder/q"] <= session.ticks
+    assert "/rigid_arm/joints/shoulder/q_hat" not in rows
 
 
 def test_recorded_motor_torques_are_the_commanded_ones(session):
-    got = read_scalars(session.path, "/motors/m1/torque_cmd")
-    assert len(got) == session.ticks
-    times = sorted(got)
-    np.testing.assert_allclose([got[t] for t in times], session.torque_cmd[:, 0], atol=1e-12)
-    assert np.diff(times) == pytest.approx(np.full(len(times) - 1, 1 / 500), abs=1e-9)
+    series = read_series(session.path)["/motors/m1/torque_cmd"]
+    ticks = np.arange(session.ticks) / 500
+    np.testing.assert_allclose(values_at(series, ticks), session.torque_cmd[:, 0], atol=1e-12)
+    zero = np.flatnonzero(session.torque_cmd[:, 0] == 0.0)
+    assert len(zero) > 100 and len(series[0]) < session.ticks - len(zero) + 10  # runs thinned
 
 
-def test_the_blueprint_has_a_tab_per_module_and_the_log(session):
+def test_the_error_series_are_the_differences_they_name(session):
+    s = read_series(session.path)
+    for q in ("shoulder", "elbow"):
+        j = paths.joint("rigid_arm", q)
+        t = s[f"{j}/q_hat"][0]
+        est = values_at(s[f"{j}/qhat_minus_q"], t)
+        np.testing.assert_allclose(est, values_at(s[f"{j}/q_hat"], t)
+                                   - values_at(s[f"{j}/q_true"], t), atol=1e-12)
+        track = values_at(s[f"{j}/qref_minus_qhat"], t)
+        np.testing.assert_allclose(track, values_at(s[f"{j}/q_ref"], t)
+                                   - values_at(s[f"{j}/q_hat"], t), atol=1e-12)
+    w = paths.wire("rigid_arm", "w_a")
+    t = s[f"{w}/dl_meas"][0]
+    np.testing.assert_allclose(values_at(s[f"{w}/residual"], t), values_at(s[f"{w}/dl_meas"], t)
+                               - values_at(s[f"{w}/H_qhat"], t), atol=1e-12)
+
+
+def test_every_view_names_its_unit_and_the_series_their_colours(session):
     views = blueprint_views(session.path)
     assert views >= EXPECTED_VIEWS, EXPECTED_VIEWS - views
+    plots = [name for kind, name, _ in views if kind == "TimeSeries"]
+    unitless = [n for n in plots if "(" not in n and "iterations" not in n]
+    assert unitless == []
+    names = dict(read_components(session.path, "/rigid_arm/joints/shoulder/q",
+                                 "SeriesLines:names"))[None]
+    colors = dict(read_components(session.path, "/rigid_arm/joints/shoulder/q",
+                                  "SeriesLines:colors"))[None]
+    assert names == ["q_ref", "q̂", "q (sim)"]
+    assert len(set(colors)) == 3  # reference, estimate and truth apart
+    units = dict(read_components(session.path, "/parallel_gripper/joints/close/units",
+                                 "SeriesLines:colors"))[None]
+    assert not set(units) & set(colors)  # the units in a colour of their own
 
 
 def test_blocks_come_and_go_with_their_modules(tmp_path):
@@ -88,7 +134,7 @@ def test_blocks_come_and_go_with_their_modules(tmp_path):
             early.retire()
         with pytest.raises(ValueError, match="already recorded"):
             rec.scalars("late", ["x"])
-    rows = read_rows(path)
+    rows = {p: len(t) for p, (t, _) in read_series(path).items()}
     assert (rows["/loop/k"], rows["/early/joints/a/q_hat"], rows["/late/z"]) == (3000, 1000, 2000)
     b = read_scalars(path, "/early/joints/b/q_hat")
     z = read_scalars(path, "/late/z")

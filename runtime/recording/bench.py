@@ -121,13 +121,17 @@ def _baseline(scalars: int, per_block: int, rate_hz: float, seconds: float) -> d
     return {"baseline_realtime_tick_us_median": round(float(np.median(costs * 1e6)), 2)}
 
 
+SCALAR_META = {"rerun:kind": "data", "rerun:archetype": "rerun.archetypes.Scalars",
+               "rerun:component": "Scalars:scalars",
+               "rerun:component_type": "rerun.components.Scalar"}
+
+
 def bench_writer_apis(entities: int = 100, rows: int = 100, blocks: int = 50
                       ) -> dict[str, float]:
-    """CPU ms per block for the writer's way (one record batch) and per-entity send_columns."""
+    """CPU ms per block for one record batch of every entity and for per-entity send_columns
+    (the writer's way, once per second of the timeline)."""
     import pyarrow as pa
     import rerun as rr
-
-    from runtime.recording.writer import SCALAR_META
 
     rng = np.random.default_rng(0)
     out = {}

@@ -26,18 +26,22 @@ def _retire_all(obj: Any) -> None:
 
 @dataclass(frozen=True, slots=True)
 class ModuleBlocks:
-    """Per master: q_ref, q_hat (and q_true, units in simulation); per wire: f_ref, f_meas,
-    dl_meas, H_qhat; the estimator's residual, iterations, converged; the QP's tau_unmet, qp_ok."""
+    """Per master: q_ref, q_hat, q_ref − q̂ (and q_true, q̂ − q, units in simulation); per
+    wire: f_ref, f_meas, dl_meas, H_qhat, residual; the estimator's residual, iterations,
+    converged; the QP's tau_unmet, qp_ok."""
 
     q_ref: ScalarBlock
     q_hat: ScalarBlock
+    qref_minus_qhat: ScalarBlock
     f_ref: ScalarBlock
     f_meas: ScalarBlock
     dl_meas: ScalarBlock
     H_qhat: ScalarBlock
+    residual: ScalarBlock
     estimator: ScalarBlock
     qp: ScalarBlock
     q_true: ScalarBlock | None = None
+    qhat_minus_q: ScalarBlock | None = None
     units: ScalarBlock | None = None  # every physical joint, in its master's coordinate
 
     @classmethod
@@ -51,13 +55,17 @@ class ModuleBlocks:
         return cls(
             q_ref=rec.scalars("/", paths.across(joints, "q_ref")),
             q_hat=rec.scalars("/", paths.across(joints, "q_hat")),
+            qref_minus_qhat=rec.scalars("/", paths.across(joints, "qref_minus_qhat")),
             f_ref=rec.scalars("/", paths.across(lines, "f_ref")),
             f_meas=rec.scalars("/", paths.across(lines, "f_meas")),
             dl_meas=rec.scalars("/", paths.across(lines, "dl_meas")),
             H_qhat=rec.scalars("/", paths.across(lines, "H_qhat")),
+            residual=rec.scalars("/", paths.across(lines, "residual")),
             estimator=rec.scalars(paths.estimator(module), paths.ESTIMATOR_FIELDS),
             qp=rec.scalars(paths.qp(module), paths.QP_FIELDS),
             q_true=rec.scalars("/", paths.across(joints, "q_true")) if truth else None,
+            qhat_minus_q=rec.scalars("/", paths.across(joints, "qhat_minus_q"))
+            if truth else None,
             units=rec.scalars(paths.entity(module, "joints"), unit_names)
             if truth and unit_names else None,
         )
