@@ -9,8 +9,8 @@ its master's coordinate, with the errors q̂ − q and q_ref − q̂; per wire
 f_ref, the measured tension (motor torque / r), the measured length l − l0,
 H(q̂) and the residual l − l0 − H(q̂); per motor commanded and measured
 torque, angle, velocity, temperature; the estimator's residual, iterations
-and converged flag; the QP's unmet torque and qp_ok; the loop's tick time
-and period.
+and converged flag; the QP's unmet torque and qp_ok; the loop's tick time,
+period and index (a reader sees that no tick is missing).
 
 A value is NaN (no value, a gap in its plot) where it means nothing: q_ref
 outside CONTROL and while tensions are commanded (a grasp), l − l0 until
@@ -127,7 +127,7 @@ class SessionRecorder:
         self._fb = self._motors[1:].T  # (motor, quantity) view for one assignment a tick
         self._blocks = [rec.scalars("/", paths.across(names, f), source=self._motors[k])
                         for k, f in enumerate(paths.MOTOR_FIELDS)]
-        self._loop = np.zeros(2)
+        self._loop = np.zeros(3)
         self._blocks.append(rec.scalars(paths.LOOP, paths.LOOP_FIELDS, source=self._loop))
         self.modules: dict[str, _Recorded] = {}
         self._seen: dict[str, dict] = {}
@@ -220,6 +220,7 @@ class SessionRecorder:
         lp = s.loop
         self._loop[0] = lp.last_tick_us
         self._loop[1] = lp.last_period_us
+        self._loop[2] = self._ticks
         self.rec.end_tick(t_s)
         self._ticks += 1
 

@@ -16,7 +16,7 @@ from runtime.motors import protocol as p
 from runtime.motors.bus import SIM_CHANNEL, frame_to_message, open_bus
 from runtime.motors.driver import MotorUnitDriver
 from runtime.motors.ranges import ranges_for
-from tests.rrd_read import read_scalars
+from tests.rrd_read import read_series, values_at
 
 LSB_NM = ranges_for("RS00").lsb("torque")
 TICKS = 200
@@ -86,10 +86,15 @@ def test_dwd_replay_prints_the_summary_and_records_it(trace, generated, tmp_path
     assert table[2].split()[:2] == ["m1", "1"] and table[2].split()[3] == str(TICKS + 1)
     out = tmp_path / "replay.rrd"
     assert replay.main([str(path), "--generated", str(generated), "--record", str(out)]) == 0
-    cmd = read_scalars(out, "/motors/m2/torque_cmd", timeline="trace_time")
-    values = [cmd[t] for t in sorted(cmd)]
+    series = read_series(out, timeline="trace_time")
+    cmd = series["/motors/m2/torque_cmd"]
+    ticks = series["/loop/tick_us"][0] if "/loop/tick_us" in series else None
+    times = np.unique(np.concatenate([t for t, _ in series.values()]))
+    assert len(times) == TICKS + 1 and (ticks is None or len(ticks) <= TICKS + 1)
+    values = values_at(cmd, times)  # runs of equal values are kept as their ends: held
     np.testing.assert_allclose(values[:-1], sent[:, 1], atol=LSB_NM)
-    assert len(read_scalars(out, "/motors/m4/temperature", timeline="trace_time")) == TICKS + 1
+    temperature = series["/motors/m4/temperature"][0]
+    assert temperature[0] == times[0] and temperature[-1] == times[-1]
 
 
 def test_replay_finds_missing_and_late_replies_and_faults(unit, tmp_path):

@@ -9,12 +9,13 @@ import time
 from pathlib import Path
 
 import can
+import numpy as np
 import pytest
 
 from runtime.motors import protocol as p
 from runtime.motors.config import MotorUnitConfig, example_params
 from tests.conftest import ARMS, GENERATED, ROOT
-from tests.rrd_read import read_rows
+from tests.rrd_read import read_rows, read_series
 
 pytestmark = pytest.mark.usefixtures("generated")
 
@@ -117,10 +118,12 @@ def test_a_signal_leaves_zero_torque_then_stop_on_every_motor(tmp_path, sig, cod
     for motor, (kind, torque) in last.items():
         assert kind == "stop", (motor, kind)
         assert abs(torque) < 1e-3, (motor, torque)  # the last type-1 before stop: zero
-    rows = read_rows(rrd)
-    ticks = rows["/loop/tick_us"]
-    assert 100 < rows[f"/{arm}/joints/{_first_master(arm)}/q_ref"] <= ticks  # since attach
-    assert rows["/log"] >= 2  # the attach and the signal's FREE are in the text log
+    series = read_series(rrd)
+    ticks = series["/loop/tick"]
+    q_hat = series[f"/{arm}/joints/{_first_master(arm)}/q_hat"]
+    assert 100 < len(ticks[0]) and q_hat[0][0] > 0.0  # its columns since attach
+    assert ticks[1][-1] + 1 >= 100 and np.all(np.diff(ticks[1]) > 0)
+    assert read_rows(rrd)["/log"] >= 2  # the attach and the signal's FREE are in the text log
 
 
 def _first_master(arm: str) -> str:

@@ -59,7 +59,7 @@ def recorded(tmp_path_factory):
 
 
 def test_every_signal_covers_the_session(recorded):
-    path, arm, ee, masters, ticks, *_ = recorded
+    path, arm, _, masters, ticks, *_ = recorded
     series = read_series(path)
     assert len(series["/loop/tick_us"][0]) == ticks  # it changes every tick
     for motor in ("m1", "m2", "m3", "m4"):
@@ -91,7 +91,7 @@ def test_the_truth_is_recorded_beside_the_estimate_and_their_error(recorded):
 
 
 def test_values_are_nan_where_they_mean_nothing(recorded):
-    path, arm, ee, masters, _, times, _ = recorded
+    path, arm, _, masters, _, times, _ = recorded
     s = read_series(path)
     j = f"/{arm}/joints/{masters[arm][0]}"
     ref = s[f"{j}/q_ref"]

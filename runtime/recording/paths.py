@@ -7,7 +7,7 @@ each physical joint reduced to its master), the errors
 `/{module}/wires/{wire}/{f_ref,f_meas,dl_meas,H_qhat,residual}`,
 `/motors/{motor}/{torque_cmd,torque_meas,angle,velocity,temperature}`,
 `/{module}/estimator/…`, `/{module}/qp/…`, `/{module}/state`, `/log`,
-`/phases`, `/loop/{tick_us,period_us}` and the 3D drawings
+`/phases`, `/loop/{tick_us,period_us,tick}` and the 3D drawings
 `/world/{module}/estimate` and `/world/{module}/truth`.
 
 Those are the recorder's column names. In the file, the columns that are drawn
@@ -27,7 +27,7 @@ WIRE_FIELDS = ("f_ref", "f_meas", "dl_meas", "H_qhat", "residual")  # residual: 
 MOTOR_FIELDS = ("torque_cmd", "torque_meas", "angle", "velocity", "temperature")
 ESTIMATOR_FIELDS = ("residual", "iterations", "converged")
 QP_FIELDS = ("tau_unmet", "qp_ok")
-LOOP_FIELDS = ("tick_us", "period_us")
+LOOP_FIELDS = ("tick_us", "period_us", "tick")  # tick: the loop tick's index (0, 1, …)
 LOG = "/log"
 PHASES = "/phases"
 LOOP = "/loop"

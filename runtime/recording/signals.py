@@ -94,5 +94,6 @@ class MotorBlocks:
 
 
 def loop_block(rec: Recorder) -> ScalarBlock:
-    """/loop/tick_us (what the tick took) and /loop/period_us (time since the last tick)."""
+    """/loop/tick_us (what the tick took), /loop/period_us (time since the last tick) and
+    /loop/tick (its index)."""
     return rec.scalars(paths.LOOP, paths.LOOP_FIELDS)

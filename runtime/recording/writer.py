@@ -43,7 +43,7 @@ WINDOW_S = 1.0
 #: the order of a series' instances (the rest by name): the same in every layout
 ORDER = {leaf: k for k, leaf in enumerate(paths.SERIES)}
 #: what one row of `every` ticks keeps of a column (batches.reduce), by its leaf
-REDUCE = {"tick_us": MAX, "period_us": MAX, "iterations": MAX, "tau_unmet": MAX,
+REDUCE = {"tick_us": MAX, "period_us": MAX, "iterations": MAX, "tau_unmet": MAX, "tick": MAX,
           "converged": MIN, "qp_ok": MIN}
 
 #: a block's flush takes milliseconds; one that takes this long is a sink that stopped
