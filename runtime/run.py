@@ -33,9 +33,9 @@ from runtime.session import Session
 from runtime.session_recording import SessionRecorder
 
 DEFAULT_RATE_HZ = 500.0
-#: the recording keeps one row per ceil(rate / this) ticks (8 ms): ≤ 15 MB per simulated
+#: the recording keeps one row per ceil(rate / this) ticks (10 ms): ≤ 15 MB per simulated
 #: minute at 500 Hz with an arm and an end-effector (tests/test_recording_size.py)
-DEFAULT_RECORD_HZ = 125.0
+DEFAULT_RECORD_HZ = 100.0
 SIM_BUSES = ("sim", "sim-realtime")
 
 

@@ -23,6 +23,7 @@ import pickle
 import signal
 import sys
 import uuid
+from datetime import timedelta
 from dataclasses import dataclass
 from typing import Any, BinaryIO
 
@@ -285,7 +286,12 @@ def main(argv: list[str] | None = None) -> int:
     os.nice(10)  # the control loop wins the CPU; this one only has to keep up on average
     slots = (tp.SlotFile(args.shm_fd, args.slots, args.rows, args.columns)
              if args.shm_fd is not None else None)
-    rec = rr.RecordingStream(args.application_id, recording_id=uuid.uuid4())
+    # the writer flushes once per window of the timeline: rerun's batcher is not to cut the
+    # low-rate items (3D, log) into chunks of its own by wall time (a chunk costs ~1 kB)
+    batching = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=3600),
+                                     flush_num_bytes=64 << 20, flush_num_rows=1 << 20)
+    rec = rr.RecordingStream(args.application_id, recording_id=uuid.uuid4(),
+                             batcher_config=batching)
     try:
         rec.save(args.path)
     except Exception as e:
