@@ -219,6 +219,19 @@ def _table(grader: Grader, rrd: str | None) -> str:
     return "\n".join(rows)
 
 
+def markdown_table(grader: Grader) -> str:
+    """The graded phases as a markdown table: the document the recording keeps."""
+    rows = ["# dwd demo: graded phases", "",
+            "| phase | sim s | wall s | ok | figures |", "| --- | ---: | ---: | --- | --- |"]
+    for p in grader.phases:
+        figs = ", ".join(f"{k} {v}" for k, v in _flat(p.figures)) or "–"
+        ok = "yes" if p.ok else f"**NO**: {p.reason}"
+        row = [p.title, f"{p.sim_s:.1f}", f"{p.wall_s:.1f}", ok, figs]
+        rows.append("| " + " | ".join(c.replace("|", "\\|").replace("\n", " ") for c in row)
+                    + " |")
+    return "\n".join(rows) + "\n"
+
+
 def _flat(figures: dict, prefix: str = "") -> list[tuple[str, Any]]:
     out = []
     for k, v in figures.items():
@@ -251,6 +264,8 @@ def run_demo(opts: RunOptions, script: Path, echo: bool = True) -> tuple[int, Gr
             s.at_boundary(lambda: s.robot.free_all(s.loop.t_s, s.note, "demo phase failed"))
             code = 1
         grader.finish(s.at_boundary(lambda: s.loop.t_s))
+        if s.recording is not None:  # the table, in the recording it grades
+            s.recording.document("demo", markdown_table(grader))
     if code == 0 and not all(p.ok for p in grader.phases):
         code = 1
     return code, grader

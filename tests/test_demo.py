@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import GENERATED, ROOT
+from tests.rrd_read import blueprint_views, read_components
 
 pytestmark = pytest.mark.usefixtures("generated")
 
@@ -43,6 +44,15 @@ def test_the_whole_scenario_passes_every_phase(tmp_path):
         (figures,) = [v for v in p.values() if isinstance(v, dict)]
         assert figures["rmse_q_vs_qhat_rad"] < 0.087  # better than the paper's estimate
     assert all(p["sim_s"] > 0 and p["wall_s"] > 0 for p in phases)
+    # the recording holds the graded table, the phases as a timeline, and says so
+    (doc,) = [v for _, v in read_components(rrd, "/documents/demo", "TextDocument:text")]
+    table = doc[0]
+    assert all(f"| {p['name']} |" in table for p in phases) and "**NO**" not in table
+    titles = [v[0] for _, v in read_components(rrd, "/phases", "StateChange:state")]
+    assert [t.partition(":")[2].strip() for t in titles] == [p["name"] for p in phases]
+    assert ("TextDocument", "demo", "/documents/demo") in blueprint_views(rrd)
+    print(f"demo recording: {rrd.stat().st_size / 1e6:.1f} MB for "
+          f"{sum(p['sim_s'] for p in phases):.1f} simulated s")
 
 
 def test_a_broken_phase_fails_the_demo_with_its_reason_and_frees_the_robot(tmp_path):

@@ -48,3 +48,31 @@ def test_dwd_view_web_serves_on_the_loopback_only_until_ctrl_c(tmp_path):
         server.send_signal(signal.SIGINT)
         assert server.wait(30) == 0
     assert all(not listening_addresses(p) for p in ports)
+
+
+def test_dwd_view_sizes_the_viewers_memory_for_the_file_and_says_when_it_is_too_small(
+        tmp_path, capsys, monkeypatch):
+    from runtime.viewer import MEMORY_PER_FILE_BYTE, memory_limit, parse_size
+
+    total = 24 << 30
+    assert parse_size("8GiB", total) == 8 << 30 and parse_size("50%", total) == 12 << 30
+    assert parse_size("512MB", total) == 512 * 10**6
+    small, warning = memory_limit(10**6, None, total)
+    assert small == 2 << 30 and warning is None  # at least 2 GiB
+    big, warning = memory_limit(4 * 10**9, None, total)
+    assert big == MEMORY_PER_FILE_BYTE * 4 * 10**9 and warning is None  # room for the file
+    capped, warning = memory_limit(10 * 10**9, None, total)
+    assert capped == int(0.75 * total) and "drop the oldest data" in warning
+    path = tmp_path / "small.rrd"
+    with Recorder.open(path) as rec:
+        b = rec.scalars("x", ["v"])
+        for k in range(10):
+            b.row[0] = k
+            rec.end_tick(k * 1e-3)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["view", str(path), "--memory-limit", "1kB"]) == 2  # no display here
+    err = capsys.readouterr().err
+    assert "memory limit 0.0 GB" in err and "it will drop the oldest data" in err
+    assert main(["view", str(path), "--memory-limit", "lots"]) == 2
+    assert "--memory-limit 'lots': give a size such as 8GiB" in capsys.readouterr().err

@@ -90,8 +90,10 @@ def timelines(layout: RecordingLayout) -> rrb.Container:
     return rrb.Vertical(*views, name="states")
 
 
-def blueprint(layout: RecordingLayout, timeline: str) -> rrb.Blueprint:
+def blueprint(layout: RecordingLayout, timeline: str, documents: tuple[str, ...] = ()
+              ) -> rrb.Blueprint:
     tabs = [module_tab(m, layout.motors) for m in layout.modules]
+    tabs += [rrb.TextDocumentView(origin=d, name=d.rsplit("/", 1)[-1]) for d in documents]
     if layout.motors:
         tabs.append(motors_tab(layout.motors))
     tabs.append(_series(paths.LOOP, "loop timing (µs)", ("timing",)))

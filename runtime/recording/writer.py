@@ -23,8 +23,8 @@ import pickle
 import signal
 import sys
 import uuid
-from datetime import timedelta
 from dataclasses import dataclass
+from datetime import timedelta
 from typing import Any, BinaryIO
 
 import numpy as np
@@ -83,6 +83,8 @@ class Writer:
         self._styled: dict[str, tuple[str, ...]] = {}
         self._strips: dict[str, tuple] = {}
         self._drawn: dict[str, list] = {}
+        self._documents: list[str] = []
+        self._last_layout: RecordingLayout | None = None
         self._states: set[str] = set()
 
     def handle(self, kind: int, payload: bytes) -> None:
@@ -217,6 +219,10 @@ class Writer:
             self.rec.log(path, rr.Clear(recursive=item[3]))
         elif what == "document":
             self.rec.log(path, rr.TextDocument(item[3], media_type=rr.MediaType.MARKDOWN))
+            if path not in self._documents:  # a tab of its own
+                self._documents.append(path)
+                if self._last_layout is not None:
+                    self._layout(self._last_layout)
         elif what == "property":
             self.rec.send_property(path, rr.AnyValues(**item[3]))
 
@@ -237,9 +243,10 @@ class Writer:
                 strips=[points[list(idx)] for _, idx in drawn]))
 
     def _layout(self, layout: RecordingLayout) -> None:
+        self._last_layout = layout
         self.rec.log(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self.rec.send_blueprint(blueprint(layout, self.timeline), make_active=True,
-                                make_default=True)
+        self.rec.send_blueprint(blueprint(layout, self.timeline, tuple(self._documents)),
+                                make_active=True, make_default=True)
 
 
 def read_messages(stream: BinaryIO) -> Any:
