@@ -171,7 +171,7 @@ def record_session(path: Path, generated: Path, seconds: float = 3.0, **open_kw)
                 rec.points3d(t_s, paths.drawing(arm_name), p_hat, arm_strips)
                 rec.points3d(t_s, paths.drawing(arm_name, truth=True), p_true, arm_strips)
             now = time.perf_counter()
-            loop.set(((now - t0) * 1e6, (now - last) * 1e6))
+            loop.set(((now - t0) * 1e6, (now - last) * 1e6, k))
             last = now
             rec.end_tick(t_s)
         drawings = [paths.drawing(arm_name), paths.drawing(arm_name, truth=True)]

@@ -97,14 +97,15 @@ class Recorder(ItemsMixin):
              block_s: float = 0.1, block_rows: int = 1024, max_columns: int = 512,
              slots: int = 16, transport: str = "shm", wait_when_behind: bool = False,
              max_items: int = 20_000, start_timeout_s: float = 30.0,
-             every: int = 1) -> Recorder:
+             every: int = 1, optimize: bool = True) -> Recorder:
         """Start the writer on a new `.rrd` (refused if the file exists: nothing is overwritten).
 
         A block is handed over every `block_s` of wall time or `block_rows`
         ticks. `wait_when_behind=True` is for lock-step runs only: when every
         slot is with the writer, the tick waits for one instead of dropping
         (simulated time waits too); a real-time loop keeps the default. `every` = k keeps
-        one row per k ticks in the file (the writer's `batches.reduce`).
+        one row per k ticks in the file (the writer's `batches.reduce`); `optimize`: rerun's
+        compaction when the file is finished.
         """
         path = Path(path)
         check_new_rrd(path)
@@ -118,7 +119,7 @@ class Recorder(ItemsMixin):
             writer = start_writer(path, application_id=application_id,
                                   recording_name=recording_name or path.stem, timeline=timeline,
                                   shared=shared, start_timeout_s=start_timeout_s,
-                                  every=max(1, int(every)))
+                                  every=max(1, int(every)), optimize=optimize)
         except BaseException:
             if shared:
                 shared.close()

@@ -8,7 +8,10 @@ a kill of this process loses at most the last second; `FLUSH` (the control
 side's `sync`) writes what is held. Events, states and 3D drawings are logged
 one by one (they come at a few per tick at most) and batched by rerun. The
 stream ends at end of file on the command pipe: then the file is finished
-(footer and all) and the process exits.
+(footer and all), optimized by rerun's own `rerun rrd optimize` (chunks merged
+to a few hundred rows each, the blueprints first, so a viewer opens on the
+last layout at once; written beside it, then renamed over it, so a reader
+sees the whole file either way) and the process exits.
 
 It ignores Ctrl-C (the control process closes it); SIGTERM makes it finish
 the file with what it has received and exit.
@@ -17,14 +20,17 @@ the file with what it has received and exit.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import logging
 import os
 import pickle
 import signal
+import subprocess
 import sys
 import uuid
 from dataclasses import dataclass
 from datetime import timedelta
+from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
@@ -249,6 +255,37 @@ class Writer:
                                 make_active=True, make_default=True)
 
 
+def rerun_exe() -> str | None:
+    """The rerun binary of the installed rerun-sdk (the version that wrote the file)."""
+    spec = importlib.util.find_spec("rerun_cli")
+    exe = Path(spec.origin).parent / "rerun" if spec and spec.origin else None
+    return str(exe) if exe is not None and exe.is_file() else None
+
+
+def optimize(path: str, timeout_s: float = 600.0) -> bool:
+    """`rerun rrd optimize` the finished file in place; on any failure the file stays as
+    written (one warning). True when it was optimized."""
+    exe = rerun_exe()
+    tmp = f"{path}.optimizing.rrd"
+    why = "the rerun binary is not installed"
+    if exe is not None:
+        env = {**os.environ, "RUST_LOG": "warn"}
+        try:
+            done = subprocess.run([exe, "rrd", "optimize", path, "-o", tmp], env=env,
+                                  capture_output=True, text=True, timeout=timeout_s)
+        except (OSError, subprocess.TimeoutExpired) as e:
+            why = f"{type(e).__name__}: {e}"
+        else:
+            if done.returncode == 0 and os.path.isfile(tmp) and os.path.getsize(tmp) > 0:
+                os.replace(tmp, path)
+                return True
+            why = (done.stderr.strip().splitlines() or [f"exit code {done.returncode}"])[-1]
+    if os.path.exists(tmp):
+        os.remove(tmp)
+    log.warning("%s is whole but not optimized (%s): it opens more slowly", path, why)
+    return False
+
+
 def read_messages(stream: BinaryIO) -> Any:
     """(kind, payload) until end of file; a torn last message (the sender died) ends it too."""
     while True:
@@ -274,6 +311,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--recording-name", default="")
     ap.add_argument("--timeline", default="sim_time")
     ap.add_argument("--every", type=int, default=1)
+    ap.add_argument("--no-optimize", action="store_true")
     ap.add_argument("--shm-fd", type=int)
     ap.add_argument("--slots", type=int, default=0)
     ap.add_argument("--rows", type=int, default=0)
@@ -322,6 +360,8 @@ def main(argv: list[str] | None = None) -> int:
         except RuntimeError as e:
             writer._give_up(str(e))
         rec.disconnect()
+    if not args.no_optimize:
+        optimize(args.path)
     return 0
 
 
