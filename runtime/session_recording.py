@@ -185,7 +185,8 @@ class SessionRecorder:
         names = {m.name for m in robot.modules}
         for name in [n for n in self.modules if n not in names]:
             self.modules.pop(name).retire()
-            self.rec.clear(t_s, paths.entity(paths.WORLD, name), recursive=True)
+            for truth in (False, True):  # flat clears (rerun deprecates recursive ones)
+                self.rec.clear(t_s, paths.drawing(name, truth=truth), recursive=False)
         world = self.s.world
         for m in robot.modules:
             if m.name not in self.modules:

@@ -116,8 +116,10 @@ def test_the_3d_truth_is_drawn_in_every_state_and_a_detached_module_cleared(reco
     drawn = sorted(t for t, _ in truth if t is not None)
     gaps = np.diff(drawn)
     assert gaps.min() >= 1 / 30 - 1e-9 and gaps.max() < 0.05  # ≤ 30 Hz, and never stops
-    cleared = read_components(path, f"/world/{ee}", "Clear:is_recursive")
-    assert [(t >= times["detach"], v) for t, v in cleared] == [(True, [True])]
+    cleared = read_components(path, f"/world/{ee}/truth", "Clear:is_recursive")
+    assert [(t >= times["detach"], v) for t, v in cleared] == [(True, [False])]
+    estimate = read_components(path, f"/world/{ee}/estimate", "Clear:is_recursive")
+    assert estimate and all(t >= times["detach"] for t, _ in estimate[-1:])
     ee_drawn = [t for t, _ in read_components(path, f"/world/{ee}/truth",
                                               "LineStrips3D:strips") if t is not None]
     assert ee_drawn and max(ee_drawn) <= min(t for t, _ in cleared)

@@ -1,14 +1,15 @@
 """`dwd view --web` in a real browser: headless Chromium loads the recording and its blueprint.
 
 Run by `make test-browser` (it installs Debian's chromium when missing), not
-by `make test`. A short lock-step session of `dwd run --script` (the rigid arm
-and the parallel gripper attached, calibrated, moved, a grasp) is recorded
-into logs/, served with
-`dwd view --web`, and opened in Chromium over the DevTools protocol; the
-test waits until the viewer holds every tick of the recording, reads the
-blueprint the viewer is showing (`save_blueprint()` of the page's viewer
-handle), saves a screenshot to logs/, and fails if the recording or any of
-the blueprint's views is missing, or the page is blank.
+by `make test`. The demo's own recording (`dwd demo --record`: the paper's
+whole scenario, four modules, 500 Hz, as a lab gets it) is recorded into
+logs/, served with `dwd view --web`, and opened in Chromium over the DevTools
+protocol; the test waits until the viewer holds every row of every entity of
+the file, prints how long that took (a figure, not a pass mark: timings on
+a shared machine are noisy), reads the blueprint the viewer is showing
+(`save_blueprint()` of the page's viewer handle), saves a screenshot to
+logs/, and fails if the recording or any of the blueprint's views is
+missing, or the page is blank.
 """
 
 from __future__ import annotations
@@ -31,25 +32,6 @@ from tests.rrd_read import EXPECTED_VIEWS, blueprint_views, read_rows
 pytestmark = [pytest.mark.browser, pytest.mark.filterwarnings("ignore:RRD file has no footer")]
 
 LOAD_TIMEOUT_S = 600  # the software rasteriser on a shared 2-core machine is slow
-SESSION = """# the robot as an operator runs it, in lock-step
-attach rigid_arm
-wait engaged rigid_arm 40
-calibrate rigid_arm
-wait settled rigid_arm 12
-control rigid_arm
-attach parallel_gripper
-wait engaged parallel_gripper 20
-calibrate parallel_gripper
-wait settled parallel_gripper 10
-control parallel_gripper
-target 0.3 0.2
-wait settled rigid_arm 10
-grasp parallel_gripper L2
-wait settled parallel_gripper 5
-"""
-#: Features that catch within a quarter turn, and a 100 Hz loop: a recording short enough
-#: for the web viewer's software rasteriser to load on a shared 2-core machine.
-SIM_CONFIG = "engage: {motor_arm: {lobes: 8}, arm_ee: {lobes: 8}}\n"
 SAVE = """(() => {{
   let b;
   try {{ b = window._handle.{0}(); }} catch (e) {{ return null; }}
@@ -84,21 +66,15 @@ def test_the_web_viewer_shows_the_recording_and_its_blueprint(generated, tmp_pat
     logs = ROOT / "logs"
     logs.mkdir(exist_ok=True)
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    rrd = logs / f"browser-{stamp}.rrd"
-    script = tmp_path / "session.dwd"
-    script.write_text(SESSION)
-    config = tmp_path / "quick.yaml"
-    config.write_text(SIM_CONFIG)
+    rrd = logs / f"demo-{stamp}.rrd"
     dwd = Path(sys.executable).parent / "dwd"
-    ran = subprocess.run([str(dwd), "run", "--bus", "sim", "--rate", "100", "--sim-config",
-                          str(config), "--script", str(script), "--record", str(rrd),
-                          "--generated", str(generated)], cwd=ROOT,
-                         capture_output=True, text=True, timeout=600)
-    assert ran.returncode == 0, ran.stderr
+    ran = subprocess.run([str(dwd), "demo", "--record", str(rrd), "--generated",
+                          str(generated)], cwd=ROOT, capture_output=True, text=True,
+                         timeout=1800)
+    assert ran.returncode == 0, ran.stdout[-2000:] + ran.stderr
     in_file = read_rows(rrd)
-    scalar_paths = [p for p in in_file if p.startswith(("/rigid_arm/", "/parallel_gripper/",
-                                                        "/motors/", "/loop/"))
-                    and not p.endswith("/state")]
+    entities = [p for p in in_file if not p.startswith("/__")]
+    print(f"{rrd.name}: {rrd.stat().st_size / 1e6:.1f} MB, {len(entities)} entities")
     server = subprocess.Popen([str(dwd), "view", str(rrd), "--web", "--web-port", "0",
                                "--grpc-port", "0"], stdout=subprocess.PIPE, text=True)
     try:
@@ -109,8 +85,9 @@ def test_the_web_viewer_shows_the_recording_and_its_blueprint(generated, tmp_pat
         for port in ports:  # both servers on the loopback interface only
             assert listening_addresses(port) == {"0100007F"}, port
         with Chromium() as page:
+            started = time.monotonic()
             page.navigate(url)
-            deadline = time.monotonic() + LOAD_TIMEOUT_S
+            deadline = started + LOAD_TIMEOUT_S
             rows: dict[str, int] = {}
             while time.monotonic() < deadline:
                 got = saved(page, "save_recording", tmp_path / "in_viewer.rrd")
@@ -118,11 +95,14 @@ def test_the_web_viewer_shows_the_recording_and_its_blueprint(generated, tmp_pat
                     rows = read_rows(got) if got else {}
                 except ValueError:  # no recording store in it yet
                     rows = {}
-                if all(rows.get(p) == in_file[p] for p in scalar_paths):
+                if all(rows.get(p) == in_file[p] for p in entities):
                     break
-                time.sleep(5)
-            short = {p: rows.get(p, 0) for p in scalar_paths if rows.get(p) != in_file[p]}
+                time.sleep(2)
+            loaded_s = time.monotonic() - started
+            short = {p: rows.get(p, 0) for p in entities if rows.get(p) != in_file[p]}
             assert not short, f"the viewer shows no or part of the recording: {short}"
+            print(f"every entity in the viewer after {loaded_s:.0f} s (polled every 2 s, "
+                  "each poll saves the viewer's recording)")
             bp = saved(page, "save_blueprint", tmp_path / "in_viewer.rbl")
             assert bp is not None, "the viewer has no blueprint"
             views = blueprint_views(bp)
