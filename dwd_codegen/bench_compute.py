@@ -19,9 +19,9 @@ import numpy as np
 from dwd_codegen.functions import module_functions
 from dwd_codegen.model import build
 from dwd_codegen.spec import load
-from runtime.control_step import ControlStep
-from runtime.module import CompiledModule
-from runtime.wiring import resolve_wiring
+from runtime.control.control_step import ControlStep
+from runtime.model.module import CompiledModule
+from runtime.model.wiring import resolve_wiring
 
 PERIOD_S = 0.002  # the default 500 Hz loop
 

@@ -24,7 +24,7 @@ from dwd_codegen.manifest_params import module_params, motor_unit_params
 from dwd_codegen.mjcf import write_fragment
 from dwd_codegen.model import build
 from dwd_codegen.spec import MotorUnitSpec, Spec
-from runtime import provenance
+from runtime.core import provenance
 
 #: 2: the manifest records the library's sha256 and the generator's parts
 SCHEMA_VERSION = 2
@@ -42,7 +42,7 @@ def generator_parts() -> dict:
 
 
 def generator_sha256() -> str:
-    """The generator's identity, as recorded in every manifest (`runtime.provenance`)."""
+    """The generator's identity, as recorded in every manifest (`runtime.core.provenance`)."""
     parts = generator_parts()
     return provenance.generator_sha256(parts["sources_sha256"], parts["casadi_version"],
                                        parts["cflags"])

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from dwd_codegen.errors import CodegenError, Problem, SpecError
-from runtime.errors import DwdError
+from runtime.core.errors import DwdError
 
 DEFAULT_SOURCES = Path("morphologies")
 DEFAULT_OUT = Path("generated")

@@ -1,6 +1,6 @@
 """`dwd check --rate HZ`: the runtime's stability check, run on the build machine before generating.
 
-The same check the runtime makes at attach (`runtime.stability`), fed the
+The same check the runtime makes at attach (`runtime.control.stability`), fed the
 module's CasADi functions instead of its generated library, and the same
 typed parameters the manifest will carry, so a description is refused here
 for exactly the rates the robot would refuse.
@@ -19,12 +19,12 @@ from dwd_codegen.functions import module_functions
 from dwd_codegen.manifest_params import module_params, motor_unit_params
 from dwd_codegen.model import build
 from dwd_codegen.spec import ModuleSpec, MotorUnitSpec
-from runtime.errors import RefusedCommand
-from runtime.gains import loop_gains
+from runtime.control.gains import loop_gains
+from runtime.control.stability import Evaluate, check_loop
+from runtime.core.errors import RefusedCommand
+from runtime.model.params import BodyParams
+from runtime.model.wiring import resolve_wiring
 from runtime.motors.config import MotorUnitConfig
-from runtime.params import BodyParams
-from runtime.stability import Evaluate, check_loop
-from runtime.wiring import resolve_wiring
 
 
 def casadi_evaluator(spec: ModuleSpec) -> Evaluate:

@@ -6,7 +6,7 @@ runtime turns them into torques with the module's own inertia at the current
 pose (τ = M(q̂)(ω² e + 2ζω ė) + …), so one description behaves the same on
 every module and at every control rate, and it caps the bandwidth to
 `rate / min_ticks_per_cycle` so a slow loop stays stable (see
-`runtime/gains.py` and `runtime/stability.py`).
+`runtime/control/gains.py` and `runtime/control/stability.py`).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The optional `safety:` section: thresholds of the runtime's fault reactions.
 
-In `motor_unit.yaml` any key of `runtime.safety_settings.SafetySettings`; in a
+In `motor_unit.yaml` any key of `runtime.core.safety_settings.SafetySettings`; in a
 body module's YAML the keys about one module (`MODULE_KEYS`), which win over
 the motor-unit's for that module. Only what is written goes into the
 manifest: the runtime fills the rest with its defaults.
@@ -9,7 +9,7 @@ manifest: the runtime fills the rest with its defaults.
 from __future__ import annotations
 
 from dwd_codegen.schema import Reader
-from runtime.safety_settings import LIMITS, MODULE_KEYS, UNIT_KEYS, problem
+from runtime.core.safety_settings import LIMITS, MODULE_KEYS, UNIT_KEYS, problem
 
 Safety = tuple[tuple[str, float], ...]
 

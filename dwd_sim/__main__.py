@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from runtime.errors import DwdError
+from runtime.core.errors import DwdError
 
 USAGE = "usage: python -m dwd_sim {bench bus,bench sim,characterise} [options]"
 

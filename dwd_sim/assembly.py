@@ -47,7 +47,7 @@ import mujoco
 import numpy as np
 
 from dwd_sim.sim_config import SimConfig
-from runtime.errors import ConfigError, StaleModuleError
+from runtime.core.errors import ConfigError, StaleModuleError
 
 WIRE_BREAK_N = 1000.0  # paper: Vectran wire tensile strength
 ARM, EE = "arm/", "ee/"

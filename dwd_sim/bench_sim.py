@@ -37,7 +37,7 @@ from dwd_sim.assembly import ModuleFiles
 from dwd_sim.can_interface import SimUnit
 from dwd_sim.mujoco_plant import MujocoPlant, plant_factory
 from dwd_sim.sim_config import SimConfig
-from runtime.errors import StaleModuleError
+from runtime.core.errors import StaleModuleError
 from runtime.motors import protocol as p
 from runtime.motors.config import MotorUnitConfig
 from runtime.motors.driver import MotorUnitDriver

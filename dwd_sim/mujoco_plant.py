@@ -47,7 +47,7 @@ from dwd_sim.scene import place_objects
 from dwd_sim.sim_config import SimConfig
 from dwd_sim.truth import Truth, TruthIndex
 from dwd_sim.wire_paths import WirePaths
-from runtime.errors import ConfigError, RefusedCommand
+from runtime.core.errors import ConfigError, RefusedCommand
 
 log = logging.getLogger(__name__)
 

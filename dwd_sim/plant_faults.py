@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from runtime.errors import RefusedCommand
+from runtime.core.errors import RefusedCommand
 
 BROKEN_EXTRA_M = 1.0e3  # a broken wire's unstretched length beyond its path: never taut again
 

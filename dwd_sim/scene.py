@@ -20,7 +20,7 @@ import numpy as np
 
 from dwd_sim.assembly import ARM, EE
 from dwd_sim.sim_config import ObjectSim
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
 
 PEDESTAL_HALF_HEIGHT_M = 1.0  # as built in assembly._add_object
 PARK = np.array([0.4, 0.4])

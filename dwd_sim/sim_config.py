@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
 
 DEFAULT_FILE = Path(__file__).with_name("default_sim.yaml")
 

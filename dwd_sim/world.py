@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from dwd_sim import plant_faults
-from runtime.errors import RefusedCommand
+from runtime.core.errors import RefusedCommand
 
 
 class SimWorld:

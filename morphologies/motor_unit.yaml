@@ -18,7 +18,7 @@ tension_limit_n: {min: 5.0, max: 450.0}
 # Through the 16 mm radius that is 3.9 kg on every wire: the controller's inertia model
 # M(q) includes it, J/r² GᵀG, and for the grippers it outweighs the links.
 rotor_inertia_kg_m2: 1.0e-3
-# The fault reactions (runtime/safety.py): what sends a module to FREE (zero tension). Every
+# The fault reactions (runtime/robot/safety.py): what sends a module to FREE (zero tension). Every
 # key is optional (these are the defaults); a body module's YAML may set the per-module ones
 # (overtension_*, max_residual_m, estimator_ticks, limit_margin, saturation_*) for itself.
 safety:

@@ -64,7 +64,7 @@ control:
   # the RS00's MIT Kd about the planned wire speed (plus the correction ω/2ζ·e), evaluated
   # by the motor at its own rate. Critical damping of a rotor (J/r² = 3.9 kg) on its wire
   # (EA/0.45 m) is about 0.25 N m s/rad. With 0.4 the loop holds 4 Hz from 100 Hz to 1 kHz
-  # and 3.7 Hz at 50 Hz (runtime/stability.py's elastic model; tests/test_stability.py).
+  # and 3.7 Hz at 50 Hz (runtime/control/stability.py's elastic model; tests/test_stability.py).
   bandwidth_hz: 4.0
   damping_ratio: 0.9
   motor_kd_nm_s_rad: 0.4

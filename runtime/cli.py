@@ -13,7 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from runtime.errors import DwdError
+from runtime.core.errors import DwdError
 
 GENERATED = Path("generated")
 
@@ -45,7 +45,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def cmd_modules(args: argparse.Namespace) -> int:
     """List generated modules and whether each loads (current, stale, foreign)."""
-    from runtime.module import CompiledModule
+    from runtime.model.module import CompiledModule
 
     root = Path(args.out)
     folders = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
@@ -72,32 +72,32 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "compute":
         return _codegen(["bench", "compute", *rest])
     if args.what == "loop":
-        from runtime.bench_loop import main as bench_loop
+        from dwd_lab.bench_loop import main as bench_loop
 
         return bench_loop(rest)
     if args.what == "tracking":
-        from runtime.bench_tracking import main as bench_tracking
+        from dwd_lab.bench_tracking import main as bench_tracking
 
         return bench_tracking(rest)
     if args.what == "faults":
-        from runtime.bench_faults import main as bench_faults
+        from dwd_lab.bench_faults import main as bench_faults
 
         return bench_faults(rest)
     if args.what == "soak":
-        from runtime.bench_soak import main as bench_soak
+        from dwd_lab.bench_soak import main as bench_soak
 
         return bench_soak(rest)
     return _tool("dwd_sim", ["bench", args.what, *rest])  # bus, sim: the simulator's own
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from runtime.run import main as run_main
+    from runtime.session.opening import main as run_main
 
     return run_main(args.rest)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from runtime.demo import main as demo_main
+    from dwd_lab.demo import main as demo_main
 
     return demo_main(args.rest)
 
@@ -161,7 +161,7 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("what", choices=("characterise",))
     s.add_argument("rest", nargs=argparse.REMAINDER, help="options (--json, --sim-config FILE)")
     s.set_defaults(func=cmd_sim)
-    from runtime import replay, viewer
+    from runtime.operator import replay, viewer
 
     v = sub.add_parser("view", help="open a recording (.rrd) in the rerun viewer; --web serves "
                                     "it on 127.0.0.1")

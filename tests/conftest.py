@@ -59,7 +59,7 @@ def specs() -> dict:
 @pytest.fixture(scope="session")
 def compiled(generated):
     """Every generated module loaded once: name → CompiledModule (motor_unit included)."""
-    from runtime.module import CompiledModule
+    from runtime.model.module import CompiledModule
 
     mods = {name: CompiledModule.load(generated / name)
             for name in ("motor_unit", *BODY_MODULES)}

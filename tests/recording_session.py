@@ -20,13 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime.bench_faults import default_modules
-from runtime.module import CompiledModule
+from dwd_lab.bench_faults import default_modules
+from runtime.model.module import CompiledModule
+from runtime.model.wiring import resolve_wiring
 from runtime.motors.bus import open_bus
 from runtime.motors.driver import MotorUnitDriver
 from runtime.recording import Recorder, paths, shapes
 from runtime.recording.signals import ModuleBlocks, MotorBlocks, loop_block
-from runtime.wiring import resolve_wiring
 
 RATE_HZ = 500.0
 STATES = ((0.0, "FREE"), (0.3, "ATTACH"), (0.8, "CALIBRATE"), (1.2, "CONTROL"))

@@ -16,12 +16,12 @@ import math
 import numpy as np
 import pytest
 
-from runtime.bench_faults import default_modules
-from runtime.commands import UsageError, execute
-from runtime.errors import DwdError, RefusedCommand
-from runtime.fault_suite import fault_sim_config, ready
-from runtime.run import RunOptions, open_session
-from runtime.states import State
+from dwd_lab.bench_faults import default_modules
+from dwd_lab.fault_suite import fault_sim_config, ready
+from runtime.core.errors import DwdError, RefusedCommand
+from runtime.operator.commands import UsageError, execute
+from runtime.robot.states import State
+from runtime.session.opening import RunOptions, open_session
 from tests.conftest import ARMS, BODY_MODULES, END_EFFECTORS, GENERATED
 
 pytestmark = pytest.mark.usefixtures("generated")

@@ -10,13 +10,13 @@ from pathlib import Path
 import can
 import pytest
 
-from runtime.bench_faults import default_modules
-from runtime.commands import execute
-from runtime.errors import DwdError
-from runtime.fault_suite import fault_sim_config, ready
-from runtime.run import RunOptions, open_session
-from runtime.script import ScriptFailed, read_script, run_lines
-from runtime.states import State
+from dwd_lab.bench_faults import default_modules
+from dwd_lab.fault_suite import fault_sim_config, ready
+from runtime.core.errors import DwdError
+from runtime.operator.commands import execute
+from runtime.operator.script import ScriptFailed, read_script, run_lines
+from runtime.robot.states import State
+from runtime.session.opening import RunOptions, open_session
 from tests.conftest import ARMS, BODY_MODULES, END_EFFECTORS, GENERATED, MORPHOLOGIES
 from tests.test_bad_input import snapshot
 

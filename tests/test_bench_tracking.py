@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from runtime.tracking import TrackingLog, grid_targets
+from dwd_lab.tracking import TrackingLog, grid_targets
 from tests.conftest import BODY_MODULES, GENERATED, ROOT
 
 
@@ -65,7 +65,7 @@ def test_a_target_that_never_gets_into_the_band_is_counted():
     (["--estimator", "magic"], "invalid choice"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, words, capsys):
-    from runtime.bench_tracking import main
+    from dwd_lab.bench_tracking import main
 
     with pytest.raises(SystemExit) as exit_info:
         main(args)
@@ -75,8 +75,8 @@ def test_bad_input_is_one_line_and_exit_2(args, words, capsys):
 
 
 def test_every_study_sim_config_loads_and_switches_something_off():
+    from dwd_lab.tracking_study import MODEL_ERRORS, STUDY_DIR, study_jobs
     from dwd_sim.sim_config import SimConfig
-    from runtime.tracking_study import MODEL_ERRORS, STUDY_DIR, study_jobs
 
     default = SimConfig.load()
     files = [v.sim_config for v in MODEL_ERRORS if v.sim_config]
@@ -88,8 +88,8 @@ def test_every_study_sim_config_loads_and_switches_something_off():
 
 
 def test_the_estimator_variants(compiled):
-    from runtime.errors import ConfigError
-    from runtime.tracking_run import GROWTH_M_PER_RAD, estimator_model
+    from dwd_lab.tracking_run import GROWTH_M_PER_RAD, estimator_model
+    from runtime.core.errors import ConfigError
 
     body = compiled["rigid_arm"].body
     assert estimator_model(body, "declared") is None
@@ -108,7 +108,7 @@ def test_the_estimator_variants(compiled):
 def test_a_short_run_gives_the_issues_json(capsys, generated):
     """4 grid targets and 2 continuum targets at 100 Hz, one process: the schema, the paper's
     table beside it, and tracking far inside the paper's figures."""
-    from runtime.bench_tracking import main
+    from dwd_lab.bench_tracking import main
 
     assert main(["--json", "--rate", "100", "--steps", "2", "--continuum", "2", "--hold",
                  "0.4", "--jobs", "1", "--generated", str(GENERATED)]) == 0
@@ -128,8 +128,8 @@ def test_a_short_run_gives_the_issues_json(capsys, generated):
 def test_a_failed_study_variant_is_a_row_and_exit_1(monkeypatch, capsys):
     """A variant whose run fails (the module freed) says so in its row and on stderr; the
     other variants' figures are still printed and the study exits 1."""
-    from runtime import bench_tracking, tracking_run
-    from runtime.errors import DwdError
+    from dwd_lab import bench_tracking, tracking_run
+    from runtime.core.errors import DwdError
 
     def fake_run(job):
         if job["sim_config"] is not None and "no_backlash" in str(job["sim_config"]):

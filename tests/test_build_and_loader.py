@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.errors import StaleModuleError
-from runtime.module import CompiledModule
+from runtime.core.errors import StaleModuleError
+from runtime.model.module import CompiledModule
 from tests.conftest import MORPHOLOGIES, ROOT
 
 

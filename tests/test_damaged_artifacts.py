@@ -19,8 +19,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from runtime.errors import StaleModuleError
-from runtime.module import CompiledModule
+from runtime.core.errors import StaleModuleError
+from runtime.model.module import CompiledModule
 from tests.conftest import MORPHOLOGIES, ROOT
 
 GRIPPER = "parallel_gripper"  # the quickest module to build

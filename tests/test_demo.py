@@ -15,7 +15,7 @@ from tests.conftest import GENERATED, ROOT
 
 pytestmark = pytest.mark.usefixtures("generated")
 
-SHIPPED = Path(str(resources.files("runtime.scenarios") / "paper_demo.dwd"))
+SHIPPED = Path(str(resources.files("dwd_lab.scenarios") / "paper_demo.dwd"))
 
 
 def demo(*args: str) -> subprocess.CompletedProcess:

@@ -19,7 +19,7 @@ from dwd_sim import bench_bus
 from dwd_sim.can_interface import SimBus
 from dwd_sim.simple_load import SimpleLoadParams
 from dwd_sim.threaded import ThreadedFirmware
-from runtime.errors import BusFault, ConfigError, MisuseError
+from runtime.core.errors import BusFault, ConfigError, MisuseError
 from runtime.motors import events as ev
 from runtime.motors import protocol as p
 from runtime.motors.bus import LoggingBus, open_bus

@@ -19,7 +19,7 @@ from dwd_sim.can_interface import SimBus
 from dwd_sim.firmware import Corruption
 from dwd_sim.simple_load import SimpleLoadParams
 from dwd_sim.threaded import ThreadedFirmware
-from runtime.errors import ConfigError, MisuseError, RefusedCommand
+from runtime.core.errors import ConfigError, MisuseError, RefusedCommand
 from runtime.motors import events as ev
 from runtime.motors import protocol as p
 from runtime.motors.bus import open_bus

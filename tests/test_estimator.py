@@ -110,7 +110,7 @@ def test_iteration_count_is_bounded_and_reported(modules):
 
 def test_a_failed_estimate_is_flagged_not_hidden(generated):
     """A tolerance no step can meet (negative) makes it stop at max_iter, flagged unconverged."""
-    from runtime.module import CompiledModule
+    from runtime.model.module import CompiledModule
 
     with CompiledModule.load(generated / "continuum_arm") as module:
         lo, hi = limits(module)

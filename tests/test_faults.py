@@ -1,7 +1,7 @@
 """The fault-injection suite: one scenario per fault reaction, on the simulator in lock-step.
 
-Every scenario (`runtime.fault_scenarios`) runs in a fresh session with an arm
-and an end-effector in CONTROL and is checked by `runtime.fault_suite`: the
+Every scenario (`dwd_lab.fault_scenarios`) runs in a fresh session with an arm
+and an end-effector in CONTROL and is checked by `dwd_lab.fault_suite`: the
 modules the fault concerns FREE within 3 ticks of its first sign, zero torque
 to their motors from the next tick on in the `--can-log` trace and stop last,
 no exception escaped, the other module kept running in CONTROL. Every module
@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import pytest
 
-from runtime.bench_faults import default_modules
-from runtime.fault_scenarios import SCENARIOS
-from runtime.fault_suite import MAX_TICKS_TO_FREE, run_scenario
-from runtime.module import CompiledModule
+from dwd_lab.bench_faults import default_modules
+from dwd_lab.fault_scenarios import SCENARIOS
+from dwd_lab.fault_suite import MAX_TICKS_TO_FREE, run_scenario
+from runtime.model.module import CompiledModule
 from tests.conftest import ARMS, BODY_MODULES, GENERATED
 
 pytestmark = pytest.mark.usefixtures("generated")

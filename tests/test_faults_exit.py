@@ -6,11 +6,11 @@ from __future__ import annotations
 import can
 import pytest
 
-from runtime import run
-from runtime.fault_readback import read_back
+from dwd_lab.fault_readback import read_back
 from runtime.motors import protocol as p
 from runtime.motors.config import MotorUnitConfig, example_params
-from runtime.robot import Robot
+from runtime.robot.robot import Robot
+from runtime.session import opening as run
 from tests.conftest import ARMS, GENERATED
 
 pytestmark = pytest.mark.usefixtures("generated")

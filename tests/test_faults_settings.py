@@ -10,10 +10,10 @@ import pytest
 from dwd_codegen.errors import SpecError
 from dwd_codegen.manifest_params import motor_unit_params
 from dwd_codegen.spec import load
-from runtime.errors import ConfigError, StaleModuleError
+from runtime.core.errors import ConfigError, StaleModuleError
+from runtime.core.safety_settings import MODULE_KEYS, SafetySettings, settings_from
+from runtime.model.params import BodyParams
 from runtime.motors.config import MotorUnitConfig, example_params
-from runtime.params import BodyParams
-from runtime.safety_settings import MODULE_KEYS, SafetySettings, settings_from
 from tests.conftest import BODY_MODULES, MORPHOLOGIES
 
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.bench_faults import default_modules
-from runtime.fault_scenarios import Context, joint_load
-from runtime.fault_suite import fault_sim_config, ready
-from runtime.run import RunOptions, open_session
-from runtime.states import State
+from dwd_lab.bench_faults import default_modules
+from dwd_lab.fault_scenarios import Context, joint_load
+from dwd_lab.fault_suite import fault_sim_config, ready
+from runtime.robot.states import State
+from runtime.session.opening import RunOptions, open_session
 from tests.conftest import END_EFFECTORS, GENERATED
 
 pytestmark = pytest.mark.usefixtures("generated")

@@ -10,10 +10,10 @@ import sys
 import numpy as np
 import pytest
 
-from runtime.control_step import ControlStep
-from runtime.errors import DwdError
-from runtime.module import CompiledModule
-from runtime.wiring import resolve_wiring
+from runtime.control.control_step import ControlStep
+from runtime.core.errors import DwdError
+from runtime.model.module import CompiledModule
+from runtime.model.wiring import resolve_wiring
 from tests.conftest import ARMS, ROOT
 
 
@@ -57,10 +57,10 @@ def test_a_state_of_an_unloaded_module_refuses_to_tick(generated, compiled):
 def test_tick_after_unload_is_an_error_not_a_crash_in_a_fresh_process(generated):
     code = (
         "import numpy as np\n"
-        "from runtime.module import CompiledModule\n"
-        "from runtime.control_step import ControlStep\n"
-        "from runtime.wiring import resolve_wiring\n"
-        "from runtime.errors import DwdError\n"
+        "from runtime.model.module import CompiledModule\n"
+        "from runtime.control.control_step import ControlStep\n"
+        "from runtime.model.wiring import resolve_wiring\n"
+        "from runtime.core.errors import DwdError\n"
         f"mu = CompiledModule.load({str(generated / 'motor_unit')!r})\n"
         f"m = CompiledModule.load({str(generated / ARMS[0])!r})\n"
         "s = ControlStep(m, resolve_wiring(mu.unit, m.body), period_s=0.002)\n"

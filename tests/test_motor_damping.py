@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.commands import execute
-from runtime.run import RunOptions, open_session
-from runtime.states import State
+from runtime.operator.commands import execute
+from runtime.robot.states import State
+from runtime.session.opening import RunOptions, open_session
 from tests.conftest import ARMS, END_EFFECTORS, GENERATED
 from tests.test_spec_checks import only, original, problems_of
 
@@ -74,9 +74,9 @@ def test_tension_mode_sends_the_tension_alone(ee):
 
 
 def test_retune_refuses_a_kd_beyond_the_motors_range(compiled):
-    from runtime.control_step import ControlStep
-    from runtime.errors import ConfigError
-    from runtime.wiring import resolve_wiring
+    from runtime.control.control_step import ControlStep
+    from runtime.core.errors import ConfigError
+    from runtime.model.wiring import resolve_wiring
 
     module = compiled["rigid_arm"]
     step = ControlStep(module, resolve_wiring(compiled["motor_unit"].unit, module.body),

@@ -14,7 +14,7 @@ import pytest
 
 from dwd_sim.mujoco_plant import MujocoPlant, plant_factory
 from dwd_sim.sim_config import SimConfig
-from runtime.errors import ConfigError, RefusedCommand
+from runtime.core.errors import ConfigError, RefusedCommand
 from tests.conftest import ARMS, BODY_MODULES, END_EFFECTORS
 from tests.plant_helpers import IDS, RADIUS, SIGN, TICK, engaged, make, path, run
 

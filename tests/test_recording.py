@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
 from runtime.recording import Recorder, paths, timestamped_path
 from runtime.recording.bench import bench_recorder, bench_writer_apis
 from tests.conftest import ROOT

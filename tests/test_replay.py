@@ -9,13 +9,13 @@ import can
 import numpy as np
 import pytest
 
-from runtime import replay
-from runtime.can_trace import Note, Tick, decode
-from runtime.module import CompiledModule
+from runtime.model.module import CompiledModule
 from runtime.motors import protocol as p
 from runtime.motors.bus import SIM_CHANNEL, frame_to_message, open_bus
+from runtime.motors.can_trace import Note, Tick, decode
 from runtime.motors.driver import MotorUnitDriver
 from runtime.motors.ranges import ranges_for
+from runtime.operator import replay
 from tests.rrd_read import read_scalars
 
 LSB_NM = ranges_for("RS00").lsb("torque")

@@ -124,7 +124,7 @@ def test_a_signal_leaves_zero_torque_then_stop_on_every_motor(tmp_path, sig, cod
 
 
 def _first_master(arm: str) -> str:
-    from runtime.module import CompiledModule
+    from runtime.model.module import CompiledModule
 
     with CompiledModule.load(GENERATED / arm) as m:
         return m.body.masters[0].name

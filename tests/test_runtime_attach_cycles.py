@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from runtime.commands import execute
-from runtime.run import RunOptions, open_session
+from runtime.operator.commands import execute
+from runtime.session.opening import RunOptions, open_session
 from tests.conftest import ARMS, END_EFFECTORS, GENERATED, MORPHOLOGIES, ROOT
 
 pytestmark = pytest.mark.usefixtures("generated")

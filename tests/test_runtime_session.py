@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.commands import UsageError, execute
-from runtime.errors import RefusedCommand
-from runtime.run import RunOptions, open_session
-from runtime.states import State
+from runtime.core.errors import RefusedCommand
+from runtime.operator.commands import UsageError, execute
+from runtime.robot.states import State
+from runtime.session.opening import RunOptions, open_session
 from tests.conftest import ARMS, END_EFFECTORS, GENERATED
 
 pytestmark = pytest.mark.usefixtures("generated")

@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from runtime.states import TRANSITIONS, Request, State, next_state, refusal
+from runtime.robot.states import TRANSITIONS, Request, State, next_state, refusal
 
 ALLOWED = {
     (State.FREE, Request.FREE): State.FREE,

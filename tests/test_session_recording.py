@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.commands import execute
-from runtime.run import RunOptions, open_session
+from runtime.operator.commands import execute
+from runtime.session.opening import RunOptions, open_session
 from tests.conftest import ARMS, END_EFFECTORS, GENERATED
 from tests.rrd_read import blueprint_views, read_rows, read_scalars
 

@@ -38,7 +38,7 @@ def test_enforced_units_bend_alike_and_free_ones_do_not(generated):
 
 def test_a_bad_enforce_list_is_refused_with_its_key():
     from dwd_sim.sim_config import SimConfig
-    from runtime.errors import ConfigError
+    from runtime.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match=r"joints\.enforce_assumed must be a list"):
         SimConfig.load({"joints": {"enforce_assumed": "continuum_arm"}})

@@ -106,7 +106,7 @@ def test_the_world_reads_the_truth_once_per_instant(generated):
 
 
 def compiled_wire(generated) -> str:
-    from runtime.module import CompiledModule
+    from runtime.model.module import CompiledModule
 
     with CompiledModule.load(generated / ARMS[0]) as m:
         return m.body.wires[0].name

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from runtime.bench_soak import MAX_RSS_GROWTH, soak
+from dwd_lab.bench_soak import MAX_RSS_GROWTH, soak
 from tests.conftest import GENERATED
 
 pytestmark = pytest.mark.usefixtures("generated")

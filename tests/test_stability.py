@@ -1,6 +1,6 @@
 """Every module's loop is stable from 50 Hz to 1 kHz, by a closed-loop model built here.
 
-Independent of runtime/stability.py except for the idea: the plant's inertia is
+Independent of runtime/control/stability.py except for the idea: the plant's inertia is
 MuJoCo's mass matrix of the generated fragment plus the rotors, its stiffness
 and the controller's derivatives are CasADi's exact Jacobians of the symbolic
 model and `step` (fed what ControlStep wrote into its binding), scipy
@@ -57,7 +57,7 @@ def _declares_stretch(name):
 
 
 def wiring_of(compiled, name):
-    from runtime.wiring import resolve_wiring
+    from runtime.model.wiring import resolve_wiring
 
     return resolve_wiring(compiled["motor_unit"].unit, compiled[name].body,
                           ee_slot_for(compiled, name))
@@ -213,8 +213,8 @@ def as_checked(module):
 def test_every_module_is_stable_from_50_hz_to_1_khz(name, compiled, generated, symbolic):
     """|z| < 1 at every rate and rest pose; the runtime's own check agrees to 1e-6
     (elastic wires where the description gives their EA, stiff ones otherwise)."""
-    from runtime.control_step import ControlStep
-    from runtime.stability import generated_evaluator, loop_matrix
+    from runtime.control.control_step import ControlStep
+    from runtime.control.stability import generated_evaluator, loop_matrix
 
     module = compiled[name]
     wiring = wiring_of(compiled, name)
@@ -249,7 +249,7 @@ def test_shipped_gains_hold_with_the_simulators_wire_loss_and_gear_drag(name, co
     """The simulator's wires lose energy and its gears drag, which the runtime's check
     leaves out (it cannot know them): the loop it accepted stays stable with them too."""
     from dwd_sim.sim_config import SimConfig
-    from runtime.control_step import ControlStep
+    from runtime.control.control_step import ControlStep
 
     sim = SimConfig.load()
     module = compiled[name]
@@ -270,8 +270,8 @@ def test_pure_torque_commands_leave_the_rotors_ringing_on_the_wires(compiled, ge
     """The rigid arm without the motors' damping (Kd 0: torque only, as before): the
     stiff-wire model calls its 4 Hz stable at 500 Hz, the elastic one (and the runtime's
     check) refuses it; the declared Kd makes the same response stable."""
-    from runtime.control_step import ControlStep
-    from runtime.errors import RefusedCommand
+    from runtime.control.control_step import ControlStep
+    from runtime.core.errors import RefusedCommand
 
     module = compiled["rigid_arm"]
     wiring = wiring_of(compiled, "rigid_arm")
@@ -293,7 +293,7 @@ def test_pure_torque_commands_leave_the_rotors_ringing_on_the_wires(compiled, ge
 
 
 def test_slow_rates_cap_the_bandwidth_and_fast_ones_do_not(compiled):
-    from runtime.gains import loop_gains
+    from runtime.control.gains import loop_gains
 
     body = compiled["rigid_arm"].body
     slow, fast = loop_gains(body, 1 / 50), loop_gains(body, 1 / 1000)
@@ -305,10 +305,10 @@ def test_slow_rates_cap_the_bandwidth_and_fast_ones_do_not(compiled):
 def test_a_rate_too_slow_for_the_gains_is_refused_with_rates_that_work(compiled):
     """Without a sensible cap (2 ticks per cycle) 5 Hz at 50 Hz is unstable: refused, one line,
     naming a rate and a bandwidth that the same check then accepts."""
-    from runtime.control_step import ControlStep
-    from runtime.errors import RefusedCommand
-    from runtime.gains import loop_gains
-    from runtime.stability import check_loop, generated_evaluator
+    from runtime.control.control_step import ControlStep
+    from runtime.control.gains import loop_gains
+    from runtime.control.stability import check_loop, generated_evaluator
+    from runtime.core.errors import RefusedCommand
 
     module = compiled["rigid_arm"]
     wiring = wiring_of(compiled, "rigid_arm")
@@ -332,7 +332,7 @@ def test_a_rate_too_slow_for_the_gains_is_refused_with_rates_that_work(compiled)
 
 
 def test_expm_matches_scipy():
-    from runtime.loop_plants import expm
+    from runtime.control.loop_plants import expm
 
     rng = np.random.default_rng(3)
     for scale in (1e-3, 0.1, 1.0, 30.0):

@@ -15,8 +15,8 @@ def loaded(compiled):
 
 
 def control_step(loaded, name, period_s=0.002):
-    from runtime.control_step import ControlStep
-    from runtime.wiring import resolve_wiring
+    from runtime.control.control_step import ControlStep
+    from runtime.model.wiring import resolve_wiring
 
     mu, mods = loaded
     module = mods[name]
@@ -212,7 +212,7 @@ def test_stalled_gripper_reports_the_object_width(loaded):
 
 
 def test_width_mode_is_refused_where_the_module_has_none(loaded):
-    from runtime.errors import RefusedCommand
+    from runtime.core.errors import RefusedCommand
 
     with pytest.raises(RefusedCommand, match="no width mode"):
         control_step(loaded, "multi_finger_gripper").command_width(0.02)

@@ -45,7 +45,7 @@ def objective(G, tau, lam, f):
 
 @pytest.fixture(scope="module")
 def rigid_qp(generated):
-    from runtime.module import CompiledModule
+    from runtime.model.module import CompiledModule
 
     with CompiledModule.load(generated / "rigid_arm") as m:
         yield m["tension_qp"]

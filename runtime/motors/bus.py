@@ -19,7 +19,7 @@ from typing import Any
 
 import can
 
-from runtime.errors import BusFault, ConfigError
+from runtime.core.errors import BusFault, ConfigError
 from runtime.motors.protocol import Frame
 
 log = logging.getLogger(__name__)

@@ -12,9 +12,9 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
+from runtime.core.safety_settings import UNIT_KEYS, SafetySettings, read_safety, settings_from
 from runtime.motors.ranges import CAN_TIMEOUT_TICKS_PER_S, ModelRanges, ranges_for
-from runtime.safety_settings import UNIT_KEYS, SafetySettings, read_safety, settings_from
 
 
 @dataclass(frozen=True, slots=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
 from runtime.motors import events as ev
 from runtime.motors import protocol as p
 from runtime.motors.config import MotorConfig

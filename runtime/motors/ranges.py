@@ -15,7 +15,7 @@ import struct
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
 
 #: Position span of type-1 and type-2 frames for every model: ±4π rad.
 POSITION_LIMIT_RAD = 4.0 * math.pi

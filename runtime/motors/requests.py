@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import can
 
-from runtime.errors import BusFault, ConfigError, MisuseError
+from runtime.core.errors import BusFault, ConfigError, MisuseError
 from runtime.motors import events as ev
 from runtime.motors import protocol as p
 from runtime.motors.bus import frame_to_message

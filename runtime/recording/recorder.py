@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
 from runtime.recording import lifecycle
 from runtime.recording import transport as tp
 from runtime.recording.columns import ColumnTable, ScalarBlock

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import runtime
-from runtime.errors import ConfigError, DwdError
+from runtime.core.errors import ConfigError, DwdError
 from runtime.recording import transport as tp
 
 

@@ -1,0 +1,130 @@
+"""`dwd bench loop`: the real-time loop with an arm and an end-effector in CONTROL, moving.
+
+For each rate: open `sim-realtime` (the simulator in this process, reached as
+the `dwd-sim` CAN interface), attach, engage and calibrate the first arm and
+end-effector of `generated/` through the operator's commands, then measure
+`--seconds` of the loop while the arm moves between two poses and the
+gripper opens and closes. Figures per rate: achieved rate, overrun ratio, and
+the tick's compute time (driver exchange, both control steps, bookkeeping;
+median and p99), first without recording, then with the session recorded as `dwd
+run` records it (the recorder's cost is the difference). Engagement and
+calibration are not timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from runtime.core.errors import DwdError
+from runtime.model.catalog import Catalog
+from runtime.operator.commands import execute
+from runtime.recording import Recorder
+from runtime.session.opening import RunOptions, open_session
+from runtime.session.recording import SessionRecorder
+
+RATES_HZ = (500.0, 1000.0)
+
+
+def _pick(catalog: Catalog) -> tuple[str, str]:
+    kinds: dict[str, list[str]] = {}
+    for e in catalog.entries():
+        kinds.setdefault(e.kind, []).append(e.name)
+    preferred = [n for n in kinds.get("arm", []) if n == "rigid_arm"] + kinds.get("arm", [])
+    ees = kinds.get("end_effector", [])
+    if not preferred or not ees:
+        raise DwdError("dwd bench loop needs a generated arm and end-effector; run "
+                       "`make generate`")
+    return preferred[0], ees[-1] if "parallel_gripper" not in ees else "parallel_gripper"
+
+
+def _measure(s: Any, seconds: float, arm: str, ee: str, poses: list) -> dict:
+    s.at_boundary(s.loop.reset_figures)
+    for k in range(max(1, int(seconds))):
+        execute(s, "target " + " ".join(f"{v:.5f}" for v in poses[k % 2]))
+        execute(s, f"open {ee}" if k % 2 else f"grasp {ee} L1")
+        s.advance(1.0)
+    f = s.at_boundary(s.loop.figures)
+    return {"achieved_hz": round(f.achieved_hz, 1),
+            "overrun_ratio": round(f.overruns / max(f.ticks, 1), 4),
+            "tick_us_median": round(f.tick_us_median, 1), "tick_us_p99": round(f.tick_us_p99, 1),
+            "tick_us_max": round(f.tick_us_max, 1), "ticks": f.ticks,
+            "period_jitter_us": round(f.period_jitter_us, 1)}
+
+
+def run_rate(rate_hz: float, seconds: float, generated: Path, arm: str, ee: str,
+             log: bool, record_dir: Path | None) -> list[dict]:
+    """One set-up at `rate_hz`, measured without recording, then (record_dir) with it."""
+    opts = RunOptions(bus="sim-realtime", rate_hz=rate_hz, generated=generated)
+    runs = []
+    with open_session(opts, []) as s:
+        s.start_thread()
+        for name in (arm, ee):
+            for line in (f"attach {name}", f"wait engaged {name} 60", f"calibrate {name}",
+                         f"wait settled {name} 20", f"control {name}"):
+                execute(s, line)
+        a = s.robot.get(arm)
+        lo, hi = a.body.q_lo, a.body.q_hi
+        poses = [lo + 0.3 * (hi - lo), lo + 0.7 * (hi - lo)]
+        runs.append({"rate_hz": rate_hz, "recording": False,
+                     **_measure(s, seconds, arm, ee, poses)})
+        if record_dir is not None:
+            rec = Recorder.open(record_dir / f"bench-loop-{rate_hz:g}hz.rrd")
+            recorder = SessionRecorder(rec, s, truth_every=max(1, round(rate_hz / 100)))
+            s.at_boundary(lambda: recorder.attach_to(s))
+            try:
+                runs.append({"rate_hz": rate_hz, "recording": True,
+                             **_measure(s, seconds, arm, ee, poses),
+                             "dropped_ticks": rec.stats.dropped_ticks})
+            finally:
+                s.at_boundary(lambda: (s.loop.observers.remove(recorder.observe),
+                                       s.sinks.remove(recorder.note)))
+                recorder.close()
+    if log:
+        for r in runs:
+            print(f"{rate_hz:6.0f} Hz{' recorded' if r['recording'] else '         '}: "
+                  f"achieved {r['achieved_hz']} Hz, overruns {100 * r['overrun_ratio']:.2f} %, "
+                  f"tick {r['tick_us_median']} µs median, {r['tick_us_p99']} µs p99",
+                  file=sys.stderr, flush=True)
+    return runs
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="dwd bench loop", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    ap.add_argument("--seconds", type=float, default=10.0, help="measured seconds per rate")
+    ap.add_argument("--rates", default=",".join(f"{r:g}" for r in RATES_HZ),
+                    help="comma-separated control rates (default 500,1000)")
+    ap.add_argument("--generated", type=Path, default=Path("generated"))
+    ap.add_argument("--no-record", action="store_true",
+                    help="skip the second measurement with the session recorded")
+    args = ap.parse_args(argv)
+    try:
+        rates = [float(r) for r in args.rates.split(",")]
+    except ValueError:
+        ap.error(f"--rates {args.rates!r}: give numbers like 500,1000")
+    arm, ee = _pick(Catalog(args.generated))
+    if not args.json:
+        print(f"timing the real-time loop with {arm} + {ee} in CONTROL "
+              f"({args.seconds:g} s per rate, after attach and calibration) ...",
+              file=sys.stderr, flush=True)
+    with tempfile.TemporaryDirectory(prefix="dwd-bench-loop-") as tmp:
+        record_dir = None if args.no_record else Path(tmp)
+        runs = [run for r in rates for run in run_rate(r, args.seconds, args.generated, arm,
+                                                        ee, not args.json, record_dir)]
+    if args.json:
+        print(json.dumps({"modules": [arm, ee], "runs": runs}, indent=1))
+        return 0
+    print(f"{'rate Hz':>8s} {'recorded':>9s} {'achieved':>9s} {'overruns':>9s} "
+          f"{'tick µs median':>15s} {'p99':>7s} {'max':>8s}")
+    for r in runs:
+        print(f"{r['rate_hz']:8.0f} {'yes' if r['recording'] else 'no':>9s} "
+              f"{r['achieved_hz']:9.1f} {100 * r['overrun_ratio']:8.2f}% "
+              f"{r['tick_us_median']:15.1f} {r['tick_us_p99']:7.1f} {r['tick_us_max']:8.0f}")
+    return 0 if all(np.isfinite(r["tick_us_median"]) for r in runs) else 1

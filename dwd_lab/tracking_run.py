@@ -1,0 +1,162 @@
+"""One run of `dwd bench tracking`: one arm, one rate, one simulator set-up, in its own session.
+
+Through the runtime the operator uses (attach, wait engaged, calibrate, wait
+settled, control — the command table and the state machine), in lock-step
+with the simulator; the truth is read every few ticks by a loop observer.
+A job is a plain dict so that it crosses into a worker process (`--jobs`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dwd_lab.tracking import GRID_ORDER, TrackingLog, grid_targets
+from runtime.control.trajectory import PEAK_SPEED_FACTOR
+from runtime.core.errors import ConfigError, DwdError
+from runtime.operator.commands import execute
+from runtime.robot.states import State
+from runtime.session.opening import RunOptions, open_session
+
+RIGID, CONTINUUM = "rigid_arm", "continuum_arm"
+SAMPLE_HZ = 100.0  # the truth is read every round(rate / this) ticks (every tick up to 100 Hz)
+# The simulator's radius growth (one 1 mm wire diameter per layer of ten wraps on the 10 mm
+# pulley: d²/(2π·w)), for the estimator's growth term when a run switches it on
+GROWTH_M_PER_RAD = 0.001 ** 2 / (2 * np.pi * 0.010)
+ESTIMATORS = ("declared", "stiff", "stretch", "growth", "stretch+growth")
+
+
+def estimator_model(body: Any, which: str) -> dict | None:
+    """`ControlStep.set_estimator_model` arguments for a named variant; None: the declared."""
+    if which == "declared":
+        return None
+    stretch = body.control.wire_stretch
+    if "stretch" in which and stretch is None:
+        raise ConfigError(f"--estimator {which}: the description declares no wire_stretch "
+                          "(control.estimator.wire_stretch) to model")
+    out: dict = {"axial_stiffness_n": None, "extra_length_m": 0.0,
+                 "radius_growth_m_per_rad": GROWTH_M_PER_RAD if "growth" in which else 0.0}
+    if "stretch" in which:
+        out.update(axial_stiffness_n=stretch.axial_stiffness_n,
+                   extra_length_m=stretch.extra_length_m)
+    return out
+
+
+def _ready(s: Any, arm: str, estimator: str) -> Any:
+    for line in (f"attach {arm}", f"wait engaged {arm} 60"):
+        execute(s, line)
+    m = s.robot.get(arm)
+    model = estimator_model(m.body, estimator)
+    if model is not None:  # before calibrating: l0 depends on it
+        s.at_boundary(lambda: m.control.set_estimator_model(**model))
+    for line in (f"calibrate {arm}", f"wait settled {arm} 15", f"control {arm}"):
+        execute(s, line)
+    return m
+
+
+def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random: int,
+                hold_s: float, keep_series: bool, estimator: str = "declared") -> dict:
+    """Visit the targets (or `n_random` seeded ones) and measure against the truth."""
+    wall0 = time.perf_counter()
+    every = max(1, round(opts.rate_hz / SAMPLE_HZ))
+    with open_session(opts, []) as s:
+        if s.world is None:
+            raise DwdError("dwd bench tracking needs the simulator (it reads the truth)")
+        m = _ready(s, arm, estimator)
+        rev = np.array([x.type == "revolute" for x in m.body.masters])
+        log = TrackingLog(int(rev.sum()))
+        log.keep_series = keep_series
+        prismatic: list[float] = []
+        ticks, truth_next = [0], [None]
+
+        def observe(t_s: float, result: Any) -> None:
+            # In lock-step the plant advances once a tick's commands are all in, so the truth
+            # read after tick k's exchange is the instant t_k + dt that tick k+1's replies, q̂
+            # and q_ref describe: it is kept and paired with them.
+            if m.state is not State.CONTROL or not m.stepped:
+                truth_next[0] = None
+                return
+            ticks[0] += 1
+            q_true = truth_next[0]
+            if q_true is not None:
+                q_hat = m.control.out.q_hat
+                log.sample(t_s, m.control.q_ref[rev], q_hat[rev], q_true[rev])
+                if not rev.all():
+                    prismatic.append(float(np.max(np.abs(q_true[~rev] - q_hat[~rev]))))
+            truth_next[0] = None if (ticks[0] + 1) % every else np.array(
+                s.world.truth().modules[arm].q_master)
+
+        s.loop.observers.append(observe)
+        lo, hi = m.body.q_lo, m.body.q_hi
+        if targets is None:
+            targets = lo + (0.1 + 0.8 * s.rng.random((n_random, len(lo)))) * (hi - lo)
+        moves = []
+        for goal in targets:
+            start = m.control.q_ref.copy()
+            took = s.at_boundary(lambda g=goal: m.target(np.asarray(g), s.loop.t_s))
+            moves.append(took)
+            log.new_target(start[rev], np.asarray(goal)[rev], s.loop.t_s, took)
+            s.advance(took + hold_s)
+            if m.state is not State.CONTROL:
+                raise DwdError(f"{arm} left CONTROL during the run (state {m.state}); see the "
+                               "notes of `dwd run` with the same options")
+        sim_s = s.loop.t_s
+        gains = m.control.gains
+    out = {"module": arm, "rate_hz": opts.rate_hz, "seed": opts.seed,
+           "sim_config": None if opts.sim_config is None else str(opts.sim_config),
+           "estimator": estimator, "targets": len(targets),
+           "order": GRID_ORDER.format(n=round(np.sqrt(len(targets)))) if n_random == 0
+           else f"{n_random} random targets, uniform in the middle 80 % of every range "
+                f"(seed {opts.seed})",
+           "move": {"profile": "minimum jerk, peak speed max_speed per master "
+                               f"(duration {PEAK_SPEED_FACTOR}·|Δq|/max_speed, largest "
+                               "over the masters)",
+                    "max_speed": [round(float(v), 4) for v in m.body.control.max_speed],
+                    "duration_s": {"mean": round(float(np.mean(moves)), 3),
+                                   "min": round(float(np.min(moves)), 3),
+                                   "max": round(float(np.max(moves)), 3)}},
+           "hold_s": hold_s, "sampled_every_ticks": every,
+           "bandwidth_hz": [round(float(b), 3) for b in gains.bandwidth_hz],
+           "motor_kd_nm_s_rad": gains.motor_kd_nm_s_rad,
+           "rmse": log.rmse(), **log.per_target(), "samples": log.samples,
+           "sim_s": round(sim_s, 1), "wall_s": round(time.perf_counter() - wall0, 1)}
+    if prismatic:
+        out["prismatic_error_mm_max"] = round(1000 * max(prismatic), 2)
+    if keep_series:
+        out["series"] = {k: np.array(v).tolist() for k, v in log.series.items()}
+    return out
+
+
+def run_job(job: dict) -> dict:
+    """One process's work: the rigid arm's grid or the continuum arm's random targets."""
+    opts = RunOptions(bus="sim", rate_hz=job["rate"], generated=Path(job["generated"]),
+                      seed=job["seed"], sim_config=job["sim_config"])
+    if job["arm"] == RIGID:
+        targets = grid(opts, job["steps"])
+        return run_targets(opts, RIGID, targets, 0, job["hold"], job["series"],
+                           job["estimator"])
+    return run_targets(opts, job["arm"], None, job["random"], job["hold"], False,
+                       job["estimator"])
+
+
+def study_job(job: dict) -> dict:
+    """A study variant: a run that fails (the module freed, not settled) is a row that says
+    so, not the end of the whole study."""
+    from runtime.core.errors import DwdError
+
+    try:
+        return run_job(job)
+    except DwdError as exc:
+        return {"module": job["arm"], "failed": str(exc)}
+
+
+def grid(opts: RunOptions, steps: int) -> np.ndarray:
+    from runtime.model.catalog import Catalog
+
+    with Catalog(opts.generated).load(RIGID) as mod:
+        body = mod.body
+        assert body is not None
+        return grid_targets(body.q_lo, body.q_hi, steps)

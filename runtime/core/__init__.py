@@ -1,0 +1,1 @@
+"""The lowest layer: errors, notes, provenance and the safety settings every layer shares."""

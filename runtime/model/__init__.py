@@ -1,0 +1,1 @@
+"""A module as the robot holds it: manifest, parameters, loader, catalog, wiring."""

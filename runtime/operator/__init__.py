@@ -1,0 +1,1 @@
+"""What the operator drives: the command table, the console, scripts, replay and the viewer."""

@@ -1,0 +1,1 @@
+"""The robot: the state table, engagement, calibration, attached modules, the safety monitor."""

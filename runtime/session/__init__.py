@@ -1,0 +1,1 @@
+"""A running robot: the loop, the session and its queue, the recording glue, opening it all."""
