@@ -16,7 +16,7 @@ from tests.rrd_read import blueprint_views, read_components
 
 pytestmark = pytest.mark.usefixtures("generated")
 
-SHIPPED = Path(str(resources.files("runtime.scenarios") / "paper_demo.dwd"))
+SHIPPED = Path(str(resources.files("dwd_lab.scenarios") / "paper_demo.dwd"))
 
 
 def demo(*args: str) -> subprocess.CompletedProcess:

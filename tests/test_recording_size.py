@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import pytest
 
-from runtime.bench_faults import default_modules
-from runtime.commands import execute
-from runtime.run import DEFAULT_RECORD_HZ, RunOptions, open_session
+from dwd_lab.bench_faults import default_modules
+from runtime.operator.commands import execute
+from runtime.session.opening import DEFAULT_RECORD_HZ, RunOptions, open_session
 from tests.conftest import GENERATED
 from tests.rrd_read import read_properties
 

@@ -52,7 +52,7 @@ def test_dwd_view_web_serves_on_the_loopback_only_until_ctrl_c(tmp_path):
 
 def test_dwd_view_sizes_the_viewers_memory_for_the_file_and_says_when_it_is_too_small(
         tmp_path, capsys, monkeypatch):
-    from runtime.viewer import MEMORY_PER_FILE_BYTE, memory_limit, parse_size
+    from runtime.operator.viewer import MEMORY_PER_FILE_BYTE, memory_limit, parse_size
 
     total = 24 << 30
     assert parse_size("8GiB", total) == 8 << 30 and parse_size("50%", total) == 12 << 30
