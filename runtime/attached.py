@@ -98,6 +98,7 @@ class AttachedModule:
         self.calibrating: Calibrating | None = None
         self.move: MinJerkMove | None = None
         self.grasp: GraspWatch | None = None
+        self.width_goal_m: float | None = None  # a `width` under way: say what it reached
         self.stepped = False  # the control step ran this tick (its outputs are current)
         n = len(wiring.motor_index)
         self.commands: list[MotorCommand] = [FREE] * n
@@ -153,6 +154,7 @@ class AttachedModule:
                 f"wait engaged {self.name}, or calibrate {self.name} --force")
         before, self.state = self.state, next_state(self.state, req)
         self.attaching = self.calibrating = self.move = self.grasp = None
+        self.width_goal_m = None
         self.stepped = False
         self._still_since = None
         if self.state is State.FREE:
@@ -193,8 +195,19 @@ class AttachedModule:
         else:
             self.move = MinJerkMove(start, q, t_s, duration_s)
         self.grasp = None
+        self.width_goal_m = None
         self._still_since = None
         return self.move.duration_s
+
+    def target_width(self, width_m: float, t_s: float) -> float:
+        """Width mode (parallel gripper): move the jaws to `width_m` apart; once they stop, a
+        note says the width they reached and, if short, why. Returns the move's duration."""
+        c = self.body.control
+        if c.width_open_m is None:
+            raise RefusedCommand(f"{self.name} has no width mode (modes: {', '.join(c.modes)})")
+        took = self.target(np.array([(width_m - c.width_open_m) / c.width_per_master]), t_s)
+        self.width_goal_m = width_m
+        return took
 
     def grasp_at(self, tension_n: float, t_s: float) -> None:
         """Close by a wire tension (end-effectors): tension mode; a stall is reported."""
@@ -207,6 +220,7 @@ class AttachedModule:
             raise RefusedCommand(f"{self.name}: grasp tension {tension_n:g} N outside its "
                                  f"limits [{lo:g}, {hi:g}] N")
         self.move = None
+        self.width_goal_m = None
         self.control.command_tension(tension_n)
         self.grasp = GraspWatch(t_s, self._still)
         self._still_since = None
@@ -296,6 +310,9 @@ class AttachedModule:
             self._still_since = None
         elif self._still_since is None:
             self._still_since = t_s
+        if self.width_goal_m is not None and self.settled:
+            notes(Note(t_s, self.name, "width", width_reached(self, self.width_goal_m)))
+            self.width_goal_m = None
 
     def _step(self, dt_s: float) -> None:
         out = self.control.tick(self._theta, self._omega, dt_s)  # ControlStep copies them in
@@ -340,9 +357,42 @@ class AttachedModule:
             parts.append(f"q̂ {_fmt(out.q_hat)}  q_ref {_fmt(c.q_ref)}  "
                          f"f_ref {_fmt(out.f_ref_n, '.1f')} N  converged "
                          f"{int(out.converged[0])}")
+        if self.body.control.width_open_m is not None and (
+                self.stepped or self.state is State.CONTROL):
+            parts.append(f"jaws {c.width_m() * 1000:.1f} mm")
         if self.move is not None:
             parts.append("moving")
         return "  ".join(parts)
+
+
+WIDTH_TOL_M = 0.5e-3  # a width this close to the one asked for is reached
+
+
+def width_reached(m: AttachedModule, asked_m: float) -> str:
+    """What a `width` reached, in the jaws' millimetres, and why it stopped short: the
+    wire at a tension limit (the band wins below the minimum, the motor's limit above)
+    or the jaws stopped with the wire in range (something between them)."""
+    got = m.control.width_m()
+    said = f"{m.name}: the jaws are {got * 1000:.1f} mm apart"
+    if abs(got - asked_m) <= WIDTH_TOL_M:
+        return f"{said} (asked {asked_m * 1000:.1f} mm)"
+    f = float(m.control.out.f_ref_n[0])
+    lo, hi = float(m.wiring.f_min_n[0]), float(m.wiring.f_max_n[0])
+    wider = "wider" if got > asked_m else "narrower"
+    short = (f"{said}, {abs(got - asked_m) * 1000:.1f} mm {wider} than the "
+             f"{asked_m * 1000:.1f} mm asked")
+    if f >= hi - 0.01 * (hi - lo):
+        why = f"the wire is at its {hi:g} N limit"
+    elif f <= lo + 0.01 * (hi - lo):
+        why = (f"the wire is at its {lo:g} N minimum: the band cannot open them further "
+               "against the friction along the wire's path")
+    elif got > asked_m:
+        why = (f"they stopped with the wire at {f:.1f} N, inside its {lo:g}..{hi:g} N: the "
+               "friction along the wire's path holds them (or something is between them)")
+    else:
+        why = (f"they stopped with the wire at {f:.1f} N: the band's pull does not beat the "
+               "wire's tension and the friction along its path")
+    return f"{short}: {why}"
 
 
 def _fmt(values: np.ndarray, spec: str = ".4f") -> str:

@@ -16,6 +16,8 @@ from pathlib import Path
 from runtime.errors import DwdError, RefusedCommand, StaleModuleError
 from runtime.module import CompiledModule
 
+BODY_KINDS = ("arm", "end_effector")  # what attaches (the motor-unit is the robot's own)
+
 
 @dataclass(frozen=True, slots=True)
 class Entry:
@@ -36,6 +38,10 @@ class Catalog:
         return sorted(p.name for p in self.generated.iterdir()
                       if (p / "manifest.json").is_file())
 
+    def kinds(self) -> dict[str, str]:
+        """name -> kind (arm, end_effector, motor_unit) from the manifests, nothing loaded."""
+        return {name: _kind(self.generated / name) for name in self.names()}
+
     def entries(self) -> list[Entry]:
         """Every generated module with its kind and whether it loads now (loads each once)."""
         out = []
@@ -55,9 +61,9 @@ class Catalog:
             raise RefusedCommand(f"{name!r} is not a module name")
         folder = self.generated / name
         if not (folder / "manifest.json").is_file():
-            known = ", ".join(self.names()) or "none"
-            raise RefusedCommand(f"unknown module {name!r} (generated: {known}); describe it in "
-                                 "morphologies/ and run `make generate`")
+            known = ", ".join(n for n, kind in self.kinds().items() if kind in BODY_KINDS)
+            raise RefusedCommand(f"unknown module {name!r} (can be attached: {known or 'none'});"
+                                 " describe it in morphologies/ and run `make generate`")
         try:
             return CompiledModule.load(folder)
         except StaleModuleError as exc:

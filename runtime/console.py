@@ -1,113 +1,82 @@
 """The interactive console of `dwd run`: a prompt with history and completion of commands.
 
 The loop runs on its own thread; the prompt only queues requests. Notes
-(engagement, calibration, faults, grasps) and, while something long is
-under way (ATTACH, CALIBRATE, a move), a progress line every two seconds are
-printed by a printer thread above the prompt, so the prompt stays usable.
+(engagement, calibration, faults, grasps), warnings and, while something
+long is under way (ATTACH, CALIBRATE, a move), a progress line every two
+seconds are printed by a printer thread above the prompt, each once, with
+the line being typed redrawn after it (`runtime.console_screen`). The
+history is kept in the user's home (~/.dwd_history, or $DWD_HISTORY), as
+shells keep theirs.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import queue
 import sys
-import threading
+from collections.abc import Iterator
 from pathlib import Path
 
-from runtime.commands import COMMANDS, Quit, execute
+from runtime.commands import COMMANDS, Quit, Watch, attachable_now, execute
+from runtime.commands_wait import CONDITIONS
+from runtime.console_screen import Printer, Screen, readline
+from runtime.console_watch import watch
 from runtime.errors import DwdError
-from runtime.notes import Note
 from runtime.run import RunOptions, open_session, recording_lines
 from runtime.session import Session
-from runtime.states import State
 
-PROMPT = "dwd> "
-HISTORY = Path(os.environ.get("DWD_HISTORY", Path.home() / ".dwd_history"))
-PROGRESS_S = 2.0
-
-try:
-    import readline
-except ImportError:  # no readline (some platforms): a plain prompt
-    readline = None  # type: ignore[assignment]
+HISTORY_LINES = 2000
 
 
-class Printer:
-    """Prints notes and progress from a thread of its own, above the prompt line."""
-
-    def __init__(self, session_ref: list[Session]) -> None:
-        self.notes: queue.SimpleQueue[Note | None] = queue.SimpleQueue()
-        self._session = session_ref
-        self._thread = threading.Thread(target=self._run, name="dwd-console", daemon=True)
-        self._stop = threading.Event()
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self.notes.put(None)
-        self._thread.join(timeout=1.0)
-
-    def __call__(self, note: Note) -> None:
-        if note.kind != "command":  # the operator typed it: it is for the session's log
-            self.notes.put(note)
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                note = self.notes.get(timeout=PROGRESS_S)
-            except queue.Empty:
-                self._progress()
-                continue
-            if note is not None:
-                show(note.line())
-
-    def _progress(self) -> None:
-        if not self._session:
-            return
-        s = self._session[0]
-        try:
-            lines = s.at_boundary(lambda: [m.status() for m in s.robot.modules if busy(m)], 1.0)
-        except Exception:  # the loop stopped: nothing to report
-            return
-        for line in lines:
-            show("  … " + line)
-
-
-def busy(m) -> bool:
-    return (m.state is State.ATTACH and not m.engaged) or (
-        m.state is State.CALIBRATE and not m.calibrated) or m.move is not None
-
-
-def show(text: str) -> None:
-    """Print above the prompt and redraw what the operator was typing."""
-    if readline is not None and sys.stdin.isatty():
-        buffer = readline.get_line_buffer()
-        sys.stdout.write(f"\r\x1b[K{text}\n{PROMPT}{buffer}")
-    else:
-        sys.stdout.write(text + "\n")
-    sys.stdout.flush()
+def history_path() -> Path:
+    return Path(os.environ.get("DWD_HISTORY") or Path.home() / ".dwd_history")
 
 
 def _completer(session: Session):
-    def complete(text: str, index: int) -> str | None:
-        line = readline.get_line_buffer()
+    def options(line: str, text: str) -> list[str]:
         words = line.split()
-        first = not words or (len(words) == 1 and not line.endswith(" "))
-        if first:
-            options = [c for c in COMMANDS if c.startswith(text)]
-        else:
-            cmd = COMMANDS.get(words[0])
-            options = []
-            if cmd is not None and cmd.completes == "module":
-                names = set(session.catalog.names()) - {"motor_unit"}
-                options = sorted(n for n in names if n.startswith(text))
-                if words[0] == "wait" and (len(words) == 1 or (len(words) == 2 and text)):
-                    options = [w for w in ("engaged", "settled", "state") if w.startswith(text)]
-        return (options[index] + " ") if index < len(options) else None
+        if not words or (len(words) == 1 and not line.endswith(" ")):
+            return list(COMMANDS)
+        cmd, typed = words[0], len(words) - (0 if line.endswith(" ") else 1)
+        if cmd == "help" and typed == 1:
+            return list(COMMANDS)
+        if cmd == "attach" and typed == 1:
+            return attachable_now(session)
+        if cmd == "wait" and typed == 1:
+            return list(CONDITIONS)
+        c = COMMANDS.get(cmd)
+        if c is None or c.completes != "module" or typed > (2 if cmd == "wait" else 1):
+            return []
+        return session.at_boundary(lambda: [m.name for m in session.robot.modules], 1.0)
+
+    def complete(text: str, index: int) -> str | None:
+        try:
+            found = [o for o in options(readline.get_line_buffer(), text) if o.startswith(text)]
+        except Exception:  # the loop stopped: nothing to offer
+            return None
+        return (found[index] + " ") if index < len(found) else None
 
     return complete
+
+
+@contextlib.contextmanager
+def _readline(session: Session) -> Iterator[None]:
+    """Completion and the history file, saved whatever ends the session."""
+    if readline is None:
+        yield
+        return
+    path = history_path()
+    with contextlib.suppress(OSError):
+        readline.read_history_file(path)
+    readline.set_history_length(HISTORY_LINES)
+    readline.set_completer(_completer(session))
+    readline.set_completer_delims(" ")
+    readline.parse_and_bind("tab: complete")
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            readline.write_history_file(path)
 
 
 def run_console(opts: RunOptions) -> int:
@@ -120,45 +89,37 @@ def run_console(opts: RunOptions) -> int:
 
 
 def _console(opts: RunOptions) -> int:
-    holder: list[Session] = []
-    printer = Printer(holder)
-    with open_session(opts, [printer]) as session:
-        holder.append(session)
-        printer.start()
-        if readline is not None:
-            with contextlib.suppress(OSError):
-                readline.read_history_file(HISTORY)
-            readline.set_completer(_completer(session))
-            readline.set_completer_delims(" ")
-            readline.parse_and_bind("tab: complete")
+    screen = Screen(sys.stdout, sys.stdin.isatty() and sys.stdout.isatty())
+    printer = Printer(screen)
+    with (open_session(opts, [printer]) as session, printer.running(session),
+          _readline(session)):
         session.start_thread()
         default = " (the default: no hardware named)" if opts.bus == "sim-realtime" else ""
-        print(f"dwd run: bus {opts.bus}{default}, {opts.rate_hz:g} Hz. Type help; quit or "
-              "Ctrl-C to stop (every module FREE, motors stopped).", flush=True)
+        screen.line(f"dwd run: bus {opts.bus}{default}, {opts.rate_hz:g} Hz. Type help; quit "
+                    "or Ctrl-C to stop (every module FREE, motors stopped).")
         said = recording_lines(opts, done=False)
         if said:
-            print(said, flush=True)
-        try:
-            while True:
-                try:
-                    line = input(PROMPT)
-                except EOFError:
-                    break
-                if session.failure is not None:
-                    print(f"dwd run: the control loop failed: {session.failure}")
-                    return 1
-                try:
-                    reply = execute(session, line)
-                except Quit:
-                    break
-                except DwdError as exc:
-                    print(f"refused: {exc}", flush=True)
-                    continue
+            screen.line(said)
+        while True:
+            try:
+                with screen.reading():
+                    line = input(screen.prompt)
+            except EOFError:
+                break
+            if session.failure is not None:
+                screen.line(f"dwd run: the control loop failed: {session.failure}")
+                return 1
+            try:
+                reply = execute(session, line)
                 if reply:
-                    print(reply, flush=True)
-        finally:
-            printer.stop()
-            if readline is not None:
-                with contextlib.suppress(OSError):
-                    readline.write_history_file(HISTORY)
+                    screen.line(reply)
+            except Quit:
+                break
+            except Watch as w:
+                try:
+                    screen.line(watch(screen, session, w.module, sys.stdin.fileno()))
+                except DwdError as exc:
+                    screen.line(f"refused: {exc}")
+            except DwdError as exc:
+                screen.line(f"refused: {exc}")
     return 0

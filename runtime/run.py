@@ -24,7 +24,7 @@ from runtime.errors import ConfigError, DwdError
 from runtime.loop import ControlLoop
 from runtime.motors.bus import open_bus
 from runtime.motors.driver import MotorUnitDriver
-from runtime.notes import Note, NoteSink
+from runtime.notes import NoteSink
 from runtime.recording import Recorder, timestamped_path
 from runtime.robot import Robot
 from runtime.session import Session
@@ -162,10 +162,6 @@ def recording_lines(opts: RunOptions, done: bool) -> str | None:
     if not done:
         return f"recording to {opts.record}"
     return f"recorded {opts.record}; open it with: dwd view {opts.record}"
-
-
-def print_note(n: Note) -> None:
-    print(n.line(), flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,8 +15,8 @@ from pathlib import Path
 
 from runtime.commands import Quit, execute
 from runtime.errors import DwdError
-from runtime.notes import NoteSink
-from runtime.run import RunOptions, open_session, print_note, recording_lines
+from runtime.notes import Note, NoteSink, for_the_screen
+from runtime.run import RunOptions, open_session, recording_lines
 from runtime.session import Session
 
 
@@ -55,6 +55,13 @@ def run_lines(session: Session, path: Path, lines: list[tuple[int, str]],
         if after_line is not None:
             after_line(number, line, reply)
     return True
+
+
+def print_note(n: Note) -> None:
+    """A note on stdout, except the script's own lines and refusals: those are echoed as
+    `FILE:LINE> command` and `FILE:LINE: reason` (the text log keeps the notes)."""
+    if for_the_screen(n):
+        print(n.line(), flush=True)
 
 
 def run_script(opts: RunOptions, path: Path, sinks: list[NoteSink] | None = None) -> int:

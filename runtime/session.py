@@ -28,7 +28,7 @@ from runtime.errors import DwdError
 from runtime.loop import ControlLoop
 from runtime.module import CompiledModule
 from runtime.motors.driver import MotorUnitDriver
-from runtime.notes import Level, Note, NoteSink
+from runtime.notes import Level, Note, NoteSink, Repeats
 from runtime.robot import Robot
 from runtime.safety import SafetyMonitor
 from runtime.states import Request, State
@@ -52,6 +52,8 @@ class Session:
         self._stop = threading.Event()
         self.failure: BaseException | None = None
         self.recording: Any = None  # the SessionRecorder, when the session is recorded
+        #: warnings that repeat, counted for `status` (the console shows each one now and then)
+        self.repeats = Repeats()
         self._closed = False
         loop.notes = self.note
         loop.safety = SafetyMonitor(robot, self.note)
