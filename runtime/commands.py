@@ -63,8 +63,9 @@ def status_lines(s: Session, only: str | None = None) -> list[str]:
         return lines
 
     lines = s.at_boundary(read)
-    if not only:
-        lines += [f"warning {w}" for w in s.repeats.summary()]
+    warned = s.repeats.summary()
+    if warned and not only:
+        lines += ["warnings:", *(f"  {w}" for w in warned)]
     return lines
 
 

@@ -111,6 +111,7 @@ def _console(opts: RunOptions) -> int:
                 return 1
             try:
                 reply = execute(session, line)
+                printer.drain()
                 if reply:
                     screen.line(reply)
             except Quit:
@@ -121,5 +122,6 @@ def _console(opts: RunOptions) -> int:
                 except DwdError as exc:
                     screen.line(f"refused: {exc}")
             except DwdError as exc:
+                printer.drain()
                 screen.line(f"refused: {exc}")
     return 0

@@ -143,6 +143,13 @@ class Printer:
         if for_the_screen(note):
             self._items.put(note)
 
+    def drain(self, timeout_s: float = 0.5) -> None:
+        """Wait until what is queued now is on the screen (so a reply comes after the notes
+        its command made)."""
+        done = threading.Event()
+        self._items.put(done)
+        done.wait(timeout_s)
+
     @contextlib.contextmanager
     def running(self, session: Session) -> Iterator[None]:
         """Print for `session`; the process's warnings (logging) come here too meanwhile."""
@@ -175,8 +182,12 @@ class Printer:
 
     def _show(self, item: Note | logging.LogRecord) -> None:
         assert self.session is not None
+        if isinstance(item, threading.Event):
+            item.set()
+            return
         if isinstance(item, logging.LogRecord):
-            key, text = f"log {item.name} {item.msg}", f"warning: {item.getMessage()}"
+            key = f"log {item.name} {item.msg}"
+            text = f"[{self.session.loop.t_s:8.3f} s] {item.getMessage()}"
         elif item.level is Level.WARN:
             key, text = f"{item.module} {item.kind}", item.line()
         else:
@@ -194,8 +205,8 @@ class Printer:
             self.screen.line(text)
         overruns = s.loop.overruns  # an int the loop thread counts: read as it is
         if s.loop.realtime and overruns > self._overruns:
-            shown = s.repeats.seen("loop overruns", f"loop: ticks started late ({overruns} "
-                                   "overruns so far: the machine is busy)")
+            shown = s.repeats.seen("loop overruns", "loop: a tick started late (an overrun: "
+                                   "the machine is busy)", overruns - self._overruns)
             if shown is not None:
                 self.screen.line(shown)
         self._overruns = overruns

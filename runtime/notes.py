@@ -65,16 +65,16 @@ class Repeats:
         self._lock = threading.Lock()
         self._seen: dict[str, _Repeat] = {}
 
-    def seen(self, key: str, text: str) -> str | None:
-        """Count one occurrence; the line to show now, or None (held for the next summary)."""
+    def seen(self, key: str, text: str, n: int = 1) -> str | None:
+        """Count `n` occurrences; the line to show now, or None (held for the next summary)."""
         now = self._clock()
         with self._lock:
             r = self._seen.get(key)
             if r is None:
-                self._seen[key] = _Repeat(text, 1, 0, now, now)
-                return text
-            r.text, r.total, r.last_s = text, r.total + 1, now
-            r.held += 1
+                self._seen[key] = _Repeat(text, n, 0, now, now)
+                return text if n == 1 else f"{text} ({n}×)"
+            r.text, r.total, r.last_s = text, r.total + n, now
+            r.held += n
             if now - r.shown_s >= self.every_s:
                 return self._show(r, now)
             return None
@@ -92,8 +92,8 @@ class Repeats:
         return f"{r.text} ({held}× in the last {span:.0f} s, {r.total}× in all)"
 
     def summary(self) -> list[str]:
-        """One line per warning seen more than once: its count and how long ago it was last."""
+        """One line per warning: its count, how long ago it was last, its latest text."""
         now = self._clock()
         with self._lock:
-            return [f"{r.total}× (last {now - r.last_s:.0f} s ago): {r.text}"
+            return [f"{r.total}×, last {now - r.last_s:.0f} s ago: {r.text}"
                     for r in self._seen.values()]
