@@ -95,18 +95,19 @@ LINES = [  # (line, error, words in its message); {arm} and {ee} are the robot's
     ("\x00\x07attach {arm}", UsageError, "unknown command"),
     ("ätt∂ch {arm}", UsageError, "unknown command"),
     ("attach " + "x" * 5000, UsageError, "a word of 5000 characters"),
-    ("attach", UsageError, "usage: attach <module>"),
-    ("attach {arm} {ee}", UsageError, "usage: attach <module>"),
+    ("attach", UsageError, "usage: attach [<module>] (nothing more can go on"),
+    ("attach {arm} {ee}", UsageError, "usage: attach [<module>]"),
     ("attach no_such_module", RefusedCommand, "unknown module 'no_such_module'"),
     ("attach ../generated", RefusedCommand, "is not a module name"),
     ("attach motor_unit", RefusedCommand, "only arms and end-effectors attach"),
     ("attach {arm}", RefusedCommand, "ATTACH only starts from FREE (state CONTROL)"),
-    ("detach", UsageError, "usage: detach <module>"),
+    ("detach {arm} {ee}", UsageError, "usage: detach [<module>]"),
     ("detach {arm}", RefusedCommand, "carries {ee}; detach {ee} first"),
     ("detach nothing_here", RefusedCommand, "nothing_here is not attached"),
     ("control {arm}", RefusedCommand, "CONTROL needs a finished CALIBRATE (state CONTROL)"),
-    ("control {arm} --force", UsageError, "usage: control <module>"),
-    ("calibrate", UsageError, "usage: calibrate <module> [--force]"),
+    ("control {arm} --force", UsageError, "usage: control [<module>]"),
+    ("calibrate", RefusedCommand, "calibrate which module? {arm} or {ee}"),
+    ("calibrate {arm} {ee}", UsageError, "usage: calibrate [<module>] [--force]"),
     ("free {arm} {ee}", UsageError, "usage: free [<module>]"),
     ("target random extra", RefusedCommand, "extra is not attached"),
     ("target --duration", UsageError, "--duration needs seconds"),
@@ -124,7 +125,8 @@ LINES = [  # (line, error, words in its message); {arm} and {ee} are the robot's
     ("wait soon", UsageError, "wait seconds must be a number"),
     ("wait 0.1 0.2", UsageError, "usage: wait"),
     ("wait state {arm} FLYING", UsageError, "unknown state 'FLYING'"),
-    ("wait engaged", UsageError, "usage: wait engaged <module>"),
+    ("wait engaged", RefusedCommand, "wait needs a module in ATTACH; attached: {arm}"),
+    ("wait engaged {arm} 1 2", UsageError, "usage: wait"),
     ("wait settled {arm} nan", UsageError, "timeout must be a finite number"),
     ("help nosuch", UsageError, "no command 'nosuch'"),
     ("status now", UsageError, "usage: status"),
@@ -181,7 +183,7 @@ def test_targets_outside_the_limits_or_not_numbers_are_refused_on_every_module(e
                                 f"{master.name} must be a")
     for count in (n - 1, n + 1):
         refused_in_one_line(s, f"target {m.name} {_pose(np.resize(mid, count))}", UsageError,
-                            f"({n} values, got {count})")
+                            f"{n} values, got {count})")
     assert not math.isnan(float(m.control.q_ref.sum()))
 
 

@@ -123,9 +123,9 @@ def _said(s, line: str) -> str:
 # ---------------------------------------------------------------------- scripts
 
 @pytest.mark.parametrize(("text", "words"), [
-    ("attach\n", "usage: attach <module>"),
+    ("attach a b\n", "usage: attach [<module>]"),
     ("wait 0.1\nfrobnicate\n", "unknown command 'frobnicate'"),
-    ("target 1 2 3 4 5 6 7\n", "an arm is not attached"),
+    ("target 1 2 3 4 5 6 7\n", "target: no module is attached"),
 ])
 def test_a_malformed_script_line_stops_the_script_at_its_line(tmp_path, text, words):
     path = tmp_path / "bad.dwd"
