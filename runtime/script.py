@@ -13,7 +13,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from runtime.commands import Quit, execute
+from runtime.commands import Quit, Watch, execute
 from runtime.errors import DwdError
 from runtime.notes import Note, NoteSink, for_the_screen
 from runtime.run import RunOptions, open_session, recording_lines
@@ -48,6 +48,9 @@ def run_lines(session: Session, path: Path, lines: list[tuple[int, str]],
             reply = execute(session, line)
         except Quit:
             return False
+        except Watch:
+            raise ScriptFailed(f"{path}:{number}: watch is for the console; a script uses "
+                               "status (or wait)") from None
         except DwdError as exc:
             raise ScriptFailed(f"{path}:{number}: {exc}") from None
         if reply:

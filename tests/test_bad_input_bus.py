@@ -126,6 +126,7 @@ def _said(s, line: str) -> str:
     ("attach a b\n", "usage: attach [<module>]"),
     ("wait 0.1\nfrobnicate\n", "unknown command 'frobnicate'"),
     ("target 1 2 3 4 5 6 7\n", "target: no module is attached"),
+    ("watch\n", "watch is for the console"),
 ])
 def test_a_malformed_script_line_stops_the_script_at_its_line(tmp_path, text, words):
     path = tmp_path / "bad.dwd"

@@ -43,8 +43,8 @@ def test_a_good_script_runs_to_its_end(tmp_path):
 
 @pytest.mark.parametrize(("line", "words"), [
     ("frobnicate 3", "unknown command 'frobnicate'"),
-    ("attach", "usage: attach <module>"),
-    ("target 0.1", "no module named and an arm is not attached"),
+    ("attach a b", "usage: attach [<module>]"),
+    ("target 0.1", "target: no module is attached; attach one first"),
     ("control {arm}", "CONTROL needs a finished CALIBRATE (state ATTACH)"),
     ("wait 0.2 0.3", "usage: wait"),
     ("wait state {arm} FLYING", "unknown state 'FLYING'"),
