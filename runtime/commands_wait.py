@@ -49,7 +49,7 @@ def do_wait(s: Session, args: list[str]) -> str:
     # `wait state CONTROL` leaves the module out: a state's name is not a module's
     named = bool(rest) and names_a_module(rest[0]) and not (
         what == "state" and _is_state(rest[0]) and not _is_attached(s, rest[0]))
-    p = pick(s, rest if named else [], "wait", fit, because, wants)
+    p = pick(s, rest if named else [], f"wait {what}", fit, because, wants)
     rest = p.rest if named else rest
     need = 1 if what == "state" else 0
     if len(rest) not in (need, need + 1):
@@ -58,7 +58,16 @@ def do_wait(s: Session, args: list[str]) -> str:
     m = p.module
     cond = _condition(m, what, rest[0] if need else "")
     started = s.at_boundary(lambda: s.loop.t_s)
-    if not s.wait_until(cond, timeout, what):
+    if what != "state" and s.at_boundary(lambda: m.state is not State.FREE):
+        # a fault (or the operator) freeing the module ends the wait: it cannot come true
+        met = cond
+        cond = lambda: met() or m.state is State.FREE  # noqa: E731
+    met_in_time = s.wait_until(cond, timeout, what)
+    if met_in_time and s.at_boundary(lambda: m.state is State.FREE):
+        raise WaitTimeout(f"wait {what} {m.name}: it went FREE after "
+                          f"{s.at_boundary(lambda: s.loop.t_s) - started:.2f} s (the note "
+                          f"above says why); attach {m.name} to try again")
+    if not met_in_time:
         state = s.at_boundary(lambda: m.state)
         raise WaitTimeout(f"wait {what} {m.name}: not {what} after {timeout:g} s "
                           f"(state {state})")

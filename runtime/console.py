@@ -104,8 +104,12 @@ def _console(opts: RunOptions) -> int:
             try:
                 with screen.reading():
                     line = input(screen.prompt)
-            except EOFError:
+            except EOFError:  # Ctrl-D: the shell's prompt on a line of its own
+                screen.line("")
                 break
+            except KeyboardInterrupt:
+                screen.line("")
+                raise
             if session.failure is not None:
                 screen.line(f"dwd run: the control loop failed: {session.failure}")
                 return 1

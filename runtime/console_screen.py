@@ -186,29 +186,29 @@ class Printer:
             item.set()
             return
         if isinstance(item, logging.LogRecord):
-            key = f"log {item.name} {item.msg}"
-            text = f"[{self.session.loop.t_s:8.3f} s] {item.getMessage()}"
+            key, text = f"log {item.name} {item.msg}", item.getMessage()
         elif item.level is Level.WARN:
-            key, text = f"{item.module} {item.kind}", item.line()
+            key, text = f"{item.module} {item.kind}", item.text
         else:
             self.screen.line(item.line())
             return
-        shown = self.session.repeats.seen(key, text)
-        if shown is not None:
-            self.screen.line(shown)
+        self._warn(self.session.repeats.seen(key, text))
+
+    def _warn(self, shown: str | None) -> None:
+        """A warning (or its summary) with the loop's time now, as notes show theirs."""
+        if shown is not None and self.session is not None:
+            self.screen.line(f"[{self.session.loop.t_s:8.3f} s] {shown}")
 
     def _progress(self) -> None:
         s = self.session
         if s is None:
             return
         for text in s.repeats.due():
-            self.screen.line(text)
+            self._warn(text)
         overruns = s.loop.overruns  # an int the loop thread counts: read as it is
         if s.loop.realtime and overruns > self._overruns:
-            shown = s.repeats.seen("loop overruns", "loop: a tick started late (an overrun: "
-                                   "the machine is busy)", overruns - self._overruns)
-            if shown is not None:
-                self.screen.line(shown)
+            self._warn(s.repeats.seen("loop overruns", "loop: a tick started late (an "
+                                      "overrun: the machine is busy)", overruns - self._overruns))
         self._overruns = overruns
         try:
             lines = s.at_boundary(lambda: [m.status() for m in s.robot.modules if busy(m)], 1.0)

@@ -59,7 +59,7 @@ class Repeats:
     at most once every `every_s` with a count, so the screen keeps room for what is new; the
     totals are for `status`. Thread-safe: the loop, the simulator and the console feed it."""
 
-    def __init__(self, every_s: float = 5.0, clock: Callable[[], float] | None = None) -> None:
+    def __init__(self, every_s: float = 10.0, clock: Callable[[], float] | None = None) -> None:
         self.every_s = every_s
         self._clock = clock or time.monotonic
         self._lock = threading.Lock()

@@ -113,22 +113,20 @@ class Console:
     def close(self, timeout_s: float = 30.0) -> int:
         """quit (if still running) and the exit code."""
         if self.code is None:
-            with_quit = True
             try:
                 self.send("quit\r")
-            except OSError:
-                with_quit = False
+            except OSError:  # it is on its way out already
+                pass
             end = time.monotonic() + timeout_s
             while True:
                 self.pump(0.1)
                 pid, status = os.waitpid(self.pid, os.WNOHANG)
                 if pid:
-                    self.code = os.waitstatus_to_exitcode(status)
                     break
-                if time.monotonic() > end or not with_quit:
+                if time.monotonic() > end:
                     os.kill(self.pid, signal.SIGKILL)
                     _, status = os.waitpid(self.pid, 0)
-                    self.code = os.waitstatus_to_exitcode(status)
                     break
+            self.code = os.waitstatus_to_exitcode(status)
             os.close(self.fd)
         return self.code

@@ -124,3 +124,15 @@ def test_the_history_is_there_in_the_next_session(tmp_path):
     assert again.lines()[-1] == "dwd> help status"
     again.send("\x15")
     assert again.close() == 0
+
+
+def test_ctrl_c_at_the_prompt_leaves_everything_safe_and_exits_130(tmp_path):
+    c = Console(["--bus", "sim", "--no-record"], tmp_path)
+    c.expect("Type help")
+    c.prompt()
+    c.send("grasp L")
+    c.send("\x03")
+    c.expect("interrupted; every module FREE, motors stopped")
+    assert c.close() == 130
+    assert "dwd run: interrupted; every module FREE, motors stopped" in c.lines()
+    assert "Traceback" not in c.text
