@@ -8,6 +8,7 @@ bytes (`text`, to count messages) and the screen they draw (`lines`, `cursor`).
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
 import pty
@@ -113,10 +114,8 @@ class Console:
     def close(self, timeout_s: float = 30.0) -> int:
         """quit (if still running) and the exit code."""
         if self.code is None:
-            try:
+            with contextlib.suppress(OSError):  # it may be on its way out already
                 self.send("quit\r")
-            except OSError:  # it is on its way out already
-                pass
             end = time.monotonic() + timeout_s
             while True:
                 self.pump(0.1)
