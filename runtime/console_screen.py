@@ -187,6 +187,9 @@ class Printer:
             return
         if isinstance(item, logging.LogRecord):
             key, text = f"log {item.name} {item.msg}", item.getMessage()
+            level = Level.ERROR if item.levelno >= logging.ERROR else Level.WARN
+            s = self.session  # every one in the text log, with the notes
+            s.soon(lambda: s.say(item.name, "log", text, level))
         elif item.level is Level.WARN:
             key, text = f"{item.module} {item.kind}", item.text
         else:

@@ -35,14 +35,14 @@ class Note:
 
 NoteSink = Callable[[Note], None]
 
-#: kinds that echo the operator's own line: the text log keeps them, the console does not
-#: print them again (the command is on the screen as typed, its refusal printed once)
-OPERATOR_ECHO = frozenset({"command", "refused"})
+#: kinds for the text log only: the operator's own line (on the screen as typed, its refusal
+#: printed once) and the process's log warnings (the console shows those itself, summarised)
+LOG_ONLY = frozenset({"command", "refused", "log"})
 
 
 def for_the_screen(n: Note) -> bool:
     """False for the notes that only repeat what the operator typed or was already told."""
-    return n.kind not in OPERATOR_ECHO
+    return n.kind not in LOG_ONLY
 
 
 @dataclass(slots=True)

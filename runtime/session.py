@@ -119,6 +119,13 @@ class Session:
         self._queue.put((fn, fut))
         return fut.result(timeout=timeout_s)
 
+    def soon(self, fn: Callable[[], Any]) -> None:
+        """Run `fn` at the next tick boundary without waiting for it (from any thread)."""
+        if self._thread is None:
+            fn()
+        else:
+            self._queue.put((fn, Future()))
+
     def advance(self, seconds: float) -> None:
         """Let `seconds` of loop time pass (ticks here in lock-step, sleeps when threaded)."""
         self.wait_until(lambda: False, seconds, "")

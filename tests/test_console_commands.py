@@ -150,11 +150,12 @@ def test_a_repeated_warning_is_shown_now_and_then_with_a_count():
 
 
 def test_the_consoles_printer_summarises_warnings_from_the_log():
-    out = io.StringIO()
+    out, logged = io.StringIO(), []
     session = SimpleNamespace(repeats=Repeats(every_s=0.2),
                               loop=SimpleNamespace(t_s=1.5, realtime=False, overruns=0),
                               robot=SimpleNamespace(modules=[]),
-                              at_boundary=lambda fn, timeout_s=None: fn())
+                              at_boundary=lambda fn, timeout_s=None: fn(),
+                              soon=lambda fn: fn(), say=lambda *note: logged.append(note))
     printer = Printer(Screen(out, tty=False))
     log = logging.getLogger("dwd_sim.test_console")
     with printer.running(session):
@@ -169,3 +170,4 @@ def test_the_consoles_printer_summarises_warnings_from_the_log():
     assert len(lines) == 2 and lines[1].startswith("[   1.500 s] the clock fell 0.129 s behind")
     assert "(29× in the last" in lines[1] and "30× in all)" in lines[1]
     assert session.repeats.summary()[0].startswith("30×")
+    assert len(logged) == 30 and logged[-1][1:3] == ("log", "the clock fell 0.129 s behind")
