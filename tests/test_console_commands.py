@@ -171,3 +171,10 @@ def test_the_consoles_printer_summarises_warnings_from_the_log():
     assert "(29× in the last" in lines[1] and "30× in all)" in lines[1]
     assert session.repeats.summary()[0].startswith("30×")
     assert len(logged) == 30 and logged[-1][1:3] == ("log", "the clock fell 0.129 s behind")
+
+
+def test_the_console_page_lists_every_command_as_the_table_has_it():
+    page = (GENERATED.parent / "docs" / "console.md").read_text()
+    for c in COMMANDS.values():
+        row = f"| `{c.usage.replace('|', chr(92) + '|')}` | {c.help} | `{c.example}` |"
+        assert row in page, f"docs/console.md: no row {row}"
