@@ -53,7 +53,7 @@ def do_wait(s: Session, args: list[str]) -> str:
     rest = p.rest if named else rest
     need = 1 if what == "state" else 0
     if len(rest) not in (need, need + 1):
-        raise WrongArgs(f"wait {what} [<module>]{' <STATE>' if need else ''} [timeout_s]")
+        raise WrongArgs
     timeout = number(rest[need], "timeout") if len(rest) > need else TIMEOUT_S[what]
     m = p.module
     cond = _condition(m, what, rest[0] if need else "")

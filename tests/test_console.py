@@ -38,7 +38,8 @@ def test_each_refusal_is_on_the_screen_once(console):
                          ("width 1", "width: no module is attached; attach one first"),
                          ("calibrate", "calibrate: no module is attached"),
                          ("attach motor_unit", "only arms and end-effectors attach"),
-                         ("attach no_such_arm", "unknown module 'no_such_arm'")):
+                         ("attach no_such_arm", "unknown module 'no_such_arm'"),
+                         ("watch no_such_arm", "no_such_arm is not attached")):
         mark = console.line(line)
         console.expect(re.escape(reason), after=mark)
         console.prompt()
