@@ -49,6 +49,8 @@ def _readline_c() -> tuple[Callable[[], int], ctypes.c_int] | None:
 class Screen:
     """Writes whole lines to a terminal that readline or `watch` may be drawing on."""
 
+    prompt = "dwd> "
+
     def __init__(self, out: TextIO, tty: bool) -> None:
         self.out, self.tty = out, tty
         self._lock = threading.RLock()
@@ -81,8 +83,6 @@ class Screen:
         else:  # no GNU readline to ask: the prompt and the line, cursor at its end
             buffer = readline.get_line_buffer() if readline is not None else ""
             self.out.write(self.prompt + buffer)
-
-    prompt = "dwd> "
 
     @contextlib.contextmanager
     def reading(self) -> Iterator[None]:
