@@ -125,7 +125,7 @@ LINES = [  # (line, error, words in its message); {arm} and {ee} are the robot's
     ("wait soon", UsageError, "wait seconds must be a number"),
     ("wait 0.1 0.2", UsageError, "usage: wait"),
     ("wait state {arm} FLYING", UsageError, "unknown state 'FLYING'"),
-    ("wait engaged", RefusedCommand, "wait needs a module in ATTACH; attached: {arm}"),
+    ("wait engaged", RefusedCommand, "wait engaged needs a module in ATTACH; attached: {arm}"),
     ("wait engaged {arm} 1 2", UsageError, "usage: wait"),
     ("wait settled {arm} nan", UsageError, "timeout must be a finite number"),
     ("help nosuch", UsageError, "no command 'nosuch'"),
