@@ -19,12 +19,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from runtime.bench_faults import default_modules
-from runtime.commands import COMMANDS, UsageError, execute
-from runtime.console_screen import Printer, Screen
-from runtime.errors import DwdError
-from runtime.notes import Repeats
-from runtime.run import RunOptions, open_session
+from dwd_lab.bench_faults import default_modules
+from runtime.core.errors import DwdError
+from runtime.core.notes import Repeats
+from runtime.operator.commands import COMMANDS, UsageError, execute
+from runtime.operator.console_screen import Printer, Screen
+from runtime.session.opening import RunOptions, open_session
 from tests.conftest import ARMS, END_EFFECTORS, GENERATED
 
 pytestmark = pytest.mark.usefixtures("generated")
