@@ -17,9 +17,9 @@ The plant hook: anything that implements `plant.MotorPlant` -
     motor_temperature_c() -> np.ndarray            # optional: replaces the firmware's heat model
 
 made by a `plant.PlantFactory`, `factory(motor_ids, rng) -> MotorPlant`, given either
-per bus, `can.Bus(interface="dwd-sim", plant_factory=factory)`, by name
+per bus, `can.Bus(interface="dwd-sim-inproc", plant_factory=factory)`, by name
 (`plant="mujoco"`, with `sim_config=` and `generated=`), or per channel,
-`can_interface.register_plant("motor_unit", factory)` before `open_bus("sim")`.
+`plant.register_plant("motor_unit", factory)` before opening an in-process bus.
 The default plant is `simple_load.SimpleLoad` (inertia, friction, a spring-like wire);
 `mujoco_plant.MujocoPlant` is the robot. The firmware decides each motor's law, its
 limits, temperature and faults; the plant evaluates the law at its own fixed rate

@@ -10,7 +10,7 @@ import sys
 
 from runtime.errors import DwdError
 
-USAGE = "usage: python -m dwd_sim {bench bus,bench sim,characterise} [options]"
+USAGE = "usage: python -m dwd_sim {bench bus,bench sim,characterise,serve} [options]"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -22,10 +22,12 @@ def main(argv: list[str] | None = None) -> int:
         from dwd_sim.bench_sim import main as run
     elif verb == ["characterise"]:
         from dwd_sim.characterise import main as run
+    elif verb == ["serve"]:
+        from dwd_sim.server import main as run
     else:
         print(USAGE, file=sys.stderr)
         return 2
-    shown = "dwd " + ("sim " if verb == ["characterise"] else "") + " ".join(verb)
+    shown = "dwd " + ("sim " if verb in (["characterise"], ["serve"]) else "") + " ".join(verb)
     try:
         return run(args[len(verb):])
     except DwdError as exc:

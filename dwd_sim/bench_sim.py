@@ -118,7 +118,7 @@ def run(arm: str, ee: str, seconds: float, cfg: SimConfig, generated: Path) -> d
     if abs(sim.time_s - ticks * TICK_S) > 1e-6:
         raise RuntimeError(f"lock-step ran {sim.time_s} s, not {ticks * TICK_S} s")
 
-    with can.Bus(interface="dwd-sim", channel="dwd-bench-sim", clock="lockstep", seed=0,
+    with can.Bus(interface="dwd-sim-inproc", channel="dwd-bench-sim", clock="lockstep", seed=0,
                  tick_s=TICK_S, motor_ids=ids, host_id=unit.host_id, plant_factory=factory,
                  ignore_config=True) as bus:
         bus.unit.plant.engage_all()

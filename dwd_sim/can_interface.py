@@ -1,6 +1,6 @@
 """The `dwd-sim` python-can interface: a simulated motor-unit on the far end of a bus.
 
-`can.Bus(interface="dwd-sim", channel="motor_unit", clock="lockstep", seed=0,
+`can.Bus(interface="dwd-sim-inproc", channel="motor_unit", clock="lockstep", seed=0,
 tick_s=0.002, motor_ids=(1, 2, 3, 4), host_id=253)` opens a `SimBus`; the
 runtime finds it through the `can.interface` entry point and cannot tell it
 from an adapter. `bus.unit` is the `SimUnit` behind it, for tests and the
@@ -48,14 +48,14 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from typing import Any
 
 import can
 import numpy as np
 
+from dwd_sim.client import AdapterFaults
 from dwd_sim.firmware import NO_LOAD_SPEED_RAD_S, Outgoing, SimMotor
-from dwd_sim.plant import MitLaw, MotorPlant, PlantFactory
+from dwd_sim.plant import MitLaw, MotorPlant, PlantFactory, registered_plant
 from dwd_sim.simple_load import SimpleLoadParams
 from dwd_sim.world import SimWorld
 from runtime.motors import protocol as p
@@ -65,27 +65,11 @@ log = logging.getLogger(__name__)
 CLOCKS = ("lockstep", "realtime")
 _OPERATION_CONTROL = int(p.CommType.OPERATION_CONTROL)
 THERMAL_READ_S = 0.01  # how often the unit takes a heat-modelling plant's winding temperatures
-_PLANTS: dict[str, PlantFactory] = {}
-
-
-def register_plant(channel: str, factory: PlantFactory | None) -> None:
-    """Make every SimBus opened on `channel` drive the plant `factory` builds (None: forget it).
-
-    This is how the simulator plugs its MuJoCo plant in behind `open_bus("sim")`
-    without the runtime importing the simulator; `SimBus(plant_factory=...)`
-    overrides it for one bus.
-    """
-    if factory is None:
-        _PLANTS.pop(channel, None)
-    else:
-        _PLANTS[channel] = factory
-
-
-def _factory(plant: str | None, sim_config: Any, generated: str,
-             channel: str) -> PlantFactory | None:
+def plant_factory_named(plant: str | None, sim_config: Any, generated: str,
+                        channel: str = "motor_unit") -> PlantFactory | None:
     """The plant factory a bus asked for by name (None: the unit's default, SimpleLoad)."""
     if plant is None:
-        return _PLANTS.get(channel)
+        return registered_plant(channel)
     if plant == "simple":
         return SimpleLoadParams().factory()
     if plant == "mujoco":
@@ -225,21 +209,6 @@ class SimUnit:
             self._emit(delay_s, frame)
 
 
-@dataclass(slots=True)
-class AdapterFaults:
-    """Faults of the CAN adapter rather than of a motor: `bus.adapter_faults.recv_error = ...`.
-
-    recv_error: the next `recv` raises `can.CanOperationError` with this text, once (as
-        socketcan's "Network is down", pcan's receive-queue overrun or bus-off do).
-    failed_sends: the next this many `send`s raise `can.CanOperationError` with
-        `send_error` (a full transmit queue, an unplugged cable); nothing reaches the motors.
-    """
-
-    recv_error: str | None = None
-    failed_sends: int = 0
-    send_error: str = "Transmit buffer full"
-
-
 class SimBus(can.BusABC):
     """python-can bus whose far end is a `SimUnit` (see the module docstring for the clocks).
 
@@ -269,7 +238,7 @@ class SimBus(can.BusABC):
         if clock not in CLOCKS:
             raise ValueError(f"dwd-sim clock must be one of {CLOCKS}, got {clock!r}")
         if plant_factory is None:
-            plant_factory = _factory(plant, sim_config, generated, str(channel))
+            plant_factory = plant_factory_named(plant, sim_config, generated, str(channel))
         self.channel_name = str(channel)
         self.clock = clock
         #: real-time clock only: how far simulated time trails the wall clock now, and the
@@ -279,6 +248,7 @@ class SimBus(can.BusABC):
         self._send_cpu_s = 0.0
         self.receive_own_messages = receive_own_messages
         self._lockstep = clock == "lockstep"
+        self.answers_at_once = self._lockstep
         self._queue: list[tuple[float, int, p.Frame]] = []  # (due, order, frame)
         self._ready: deque[p.Frame] = deque()  # lock-step frames due at once: no heap needed
         self._injected: deque[can.Message] = deque()
@@ -361,34 +331,24 @@ class SimBus(can.BusABC):
             self.unit.receive(p.Frame(msg.arbitration_id, bytes(msg.data)))
             self._send_cpu_s += time.thread_time() - started
 
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        """In lock-step, return a frame that is due or None at once; else wait as usual.
-
-        A lock-step bus belongs to one thread: nothing else can make a frame due
-        while its caller waits, so waiting would only burn the timeout.
-        """
-        if not self._lockstep:
-            return super().recv(timeout)
-        self._adapter_fault()
-        while True:
-            if self._injected:
-                msg = self._injected.popleft()
-                if self._filters is None or self._matches_filters(msg):
-                    return msg
-                continue
-            if self._ready:
-                frame = self._ready.popleft()
-            elif self._queue and self._queue[0][0] <= self.unit.time_s:
-                frame = heapq.heappop(self._queue)[2]
-            else:
-                return None
-            msg = self._message(frame)
-            if self._filters is None or self._matches_filters(msg):
-                return msg
-
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        deadline = None if timeout is None else time.monotonic() + timeout
+        """The next frame due. In lock-step, a due frame or None at once: a lock-step bus
+        belongs to one thread, nothing else can make a frame due while its caller waits
+        (`answers_at_once` tells the driver so)."""
         self._adapter_fault()
+        if self._lockstep:  # filtered here: python-can's recv(0) would stop at the first miss
+            while True:
+                if self._injected:
+                    msg = self._injected.popleft()
+                elif self._ready:
+                    msg = self._message(self._ready.popleft())
+                elif self._queue and self._queue[0][0] <= self.unit.time_s:
+                    msg = self._message(heapq.heappop(self._queue)[2])
+                else:
+                    return None, True
+                if self._matches_filters(msg):
+                    return msg, True
+        deadline = None if timeout is None else time.monotonic() + timeout
         with self._cond:
             while not self._is_shutdown:
                 if self._injected:

@@ -198,7 +198,7 @@ def engage_time_s(cfg: SimConfig, generated: Path, arm: str, ee: str | None = No
     """
     cfg = dataclasses.replace(cfg, objects=())
     factory = plant_factory(arm=arm, end_effector=ee, config=cfg, generated=generated)
-    with can.Bus(interface="dwd-sim", channel=f"measure-engage-{seed}", clock="lockstep",
+    with can.Bus(interface="dwd-sim-inproc", channel=f"measure-engage-{seed}", clock="lockstep",
                  seed=seed, tick_s=tick_s, plant_factory=factory, ignore_config=True) as bus:
         plant: MujocoPlant = bus.unit.plant
         unit = MotorUnitConfig.from_params(plant.motor_unit.params)

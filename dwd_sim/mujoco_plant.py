@@ -39,9 +39,8 @@ import mujoco
 import numpy as np
 
 from dwd_sim.assembly import ARM, EE, Layout, ModuleFiles, compose
-from dwd_sim.can_interface import register_plant
 from dwd_sim.couplings import Couplings
-from dwd_sim.plant import MitLaw, PlantFactory
+from dwd_sim.plant import MitLaw, PlantFactory, register_plant
 from dwd_sim.plant_faults import PlantFaults
 from dwd_sim.scene import place_objects
 from dwd_sim.sim_config import SimConfig

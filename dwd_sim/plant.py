@@ -96,3 +96,21 @@ class MotorPlant(Protocol):
 #: Makes a plant for the given CAN ids; the generator is the unit's seeded stream for the
 #: plant (initial state, noise), so the same seed gives the same run.
 PlantFactory = Callable[[tuple[int, ...], np.random.Generator], MotorPlant]
+
+_PLANTS: dict[str, PlantFactory] = {}
+
+
+def register_plant(channel: str, factory: PlantFactory | None) -> None:
+    """Make every in-process SimBus opened on `channel` drive the plant `factory` builds
+    (None: forget it). `SimBus(plant_factory=...)` overrides it for one bus. The registry
+    lives here, beside the hook, so the plants and the bus both import it and not each other.
+    """
+    if factory is None:
+        _PLANTS.pop(channel, None)
+    else:
+        _PLANTS[channel] = factory
+
+
+def registered_plant(channel: str) -> PlantFactory | None:
+    """The factory registered for `channel`, if any."""
+    return _PLANTS.get(channel)

@@ -38,7 +38,7 @@ FREE_SPINNING = SimpleLoadParams(wire_stiffness_nm_rad=0.0).factory()
 def running(
     config: MotorUnitConfig = CONFIG, **sim: object
 ) -> Iterator[tuple[SimBus, MotorUnitDriver]]:
-    with open_bus("sim", **sim) as bus, MotorUnitDriver(bus, config) as driver:
+    with open_bus("sim-inproc", **sim) as bus, MotorUnitDriver(bus, config) as driver:
         assert isinstance(bus, SimBus)
         yield bus, driver
 
@@ -146,7 +146,7 @@ def test_start_configures_every_motor() -> None:
 
 
 def test_start_seeds_turns_from_mech_pos() -> None:
-    with open_bus("sim", seed=5) as bus:
+    with open_bus("sim-inproc", seed=5) as bus:
         bus.unit.plant.angle_rad[1] = 41.0  # m2 is many turns out, beyond the ±4π window
         bus.unit.advance(0.002)
         with MotorUnitDriver(bus, CONFIG) as driver:
@@ -183,7 +183,7 @@ def test_close_is_safe_twice_and_ends_ticking() -> None:
 
 
 def test_a_silent_motor_fails_start_and_the_others_are_stopped() -> None:
-    with open_bus("sim") as bus:
+    with open_bus("sim-inproc") as bus:
         bus.unit.motors[4].faults.stop_replying = True
         driver = MotorUnitDriver(bus, CONFIG, setup_timeout_s=0.01)
         with pytest.raises(BusFault, match=r"m4 \(CAN id 4\)"):
@@ -193,7 +193,7 @@ def test_a_silent_motor_fails_start_and_the_others_are_stopped() -> None:
 
 
 def test_a_faulted_motor_fails_start_unless_faults_are_cleared() -> None:
-    with open_bus("sim") as bus:
+    with open_bus("sim-inproc") as bus:
         bus.unit.motors[2].faults.set_fault_bit(p.FeedbackFault.UNCALIBRATED)
         with pytest.raises(BusFault, match=r"m2 \(CAN id 2\): mode RESET, faults UNCALIBRATED"):
             MotorUnitDriver(bus, CONFIG).start()
@@ -354,7 +354,7 @@ def test_set_zero_restarts_the_turn_count() -> None:
 
 
 def test_open_bus_specs() -> None:
-    with open_bus("sim-realtime", tick_s=0.01) as bus:
+    with open_bus("sim-inproc-realtime", tick_s=0.01) as bus:
         assert isinstance(bus, SimBus) and bus.clock == "realtime"
     with open_bus(f"virtual:{uuid.uuid4().hex}") as bus:
         assert type(bus).__name__ == "VirtualBus"
@@ -372,7 +372,7 @@ def test_open_bus_specs() -> None:
 @pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
 def test_can_log_records_every_frame_sent_and_received(tmp_path: Path, suffix: str) -> None:
     path = tmp_path / f"bus{suffix}"
-    with open_bus("sim", can_log=path) as bus:
+    with open_bus("sim-inproc", can_log=path) as bus:
         assert isinstance(bus, LoggingBus)
         with MotorUnitDriver(bus, CONFIG) as driver:
             for _ in range(10):
@@ -392,7 +392,7 @@ def test_can_log_records_every_frame_sent_and_received(tmp_path: Path, suffix: s
 
 def test_can_log_rejects_unknown_formats(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"\.txt"):
-        open_bus("sim", can_log=tmp_path / "bus.txt")
+        open_bus("sim-inproc", can_log=tmp_path / "bus.txt")
 
 
 def test_driver_against_the_firmware_on_its_own_thread() -> None:
@@ -414,7 +414,7 @@ def test_driver_against_the_firmware_on_its_own_thread() -> None:
 
 def test_driver_over_the_realtime_simulator() -> None:
     with (
-        open_bus("sim-realtime", plant_factory=FREE_SPINNING) as bus,
+        open_bus("sim-inproc-realtime", plant_factory=FREE_SPINNING) as bus,
         MotorUnitDriver(bus, CONFIG, reply_deadline_s=0.5) as driver,
     ):
         for _ in range(20):

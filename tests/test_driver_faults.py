@@ -39,7 +39,7 @@ FREE_SPINNING = SimpleLoadParams(wire_stiffness_nm_rad=0.0).factory()
 @contextmanager
 def running(config: MotorUnitConfig = CONFIG,
             **sim: Any) -> Iterator[tuple[SimBus, MotorUnitDriver]]:
-    with open_bus("sim", **sim) as bus, MotorUnitDriver(bus, config) as driver:
+    with open_bus("sim-inproc", **sim) as bus, MotorUnitDriver(bus, config) as driver:
         assert isinstance(bus, SimBus)
         yield bus, driver
 
@@ -164,7 +164,7 @@ def test_an_empty_receive_before_the_deadline_does_not_end_the_tick() -> None:
 
 
 def test_the_receive_filter_is_set_at_start_and_restored_at_close() -> None:
-    with open_bus("sim") as bus:
+    with open_bus("sim-inproc") as bus:
         assert bus.filters is None
         with MotorUnitDriver(bus, CONFIG):
             assert bus.filters == host_filters(0xFD)
@@ -253,7 +253,7 @@ def test_a_refused_send_is_an_event_not_an_exception() -> None:
 
 def test_active_reporting_is_switched_off_at_set_up() -> None:
     """Old firmware sends its active reports as type 2: left on, they would pass for replies."""
-    with open_bus("sim") as bus:
+    with open_bus("sim-inproc") as bus:
         for motor in bus.unit.motors.values():
             motor.active_report = True
             motor.faults.old_firmware_reports = True
@@ -339,6 +339,6 @@ def test_the_reply_deadline_is_a_motor_unit_setting(tmp_path, compiled) -> None:
     (tmp_path / "motor_unit.yaml").write_text(text + "reply_deadline_ms: 3.5\n")
     config = MotorUnitConfig.from_params(motor_unit_params(load(tmp_path / "motor_unit.yaml")))
     assert config.reply_deadline_s == pytest.approx(0.0035)
-    with open_bus("sim") as bus:
+    with open_bus("sim-inproc") as bus:
         assert MotorUnitDriver(bus, config).reply_deadline_s == pytest.approx(0.0035)
         assert MotorUnitDriver(bus, config, reply_deadline_s=0.5).reply_deadline_s == 0.5

@@ -290,7 +290,7 @@ def test_real_time_clock_keeps_up_and_reports_its_lag(generated, cfg):
     import can
 
     factory = plant_factory(arm="rigid_arm", config=cfg, generated=generated)
-    with can.Bus(interface="dwd-sim", channel="test-plant-rt", clock="realtime", tick_s=0.002,
+    with can.Bus(interface="dwd-sim-inproc", channel="test-plant-rt", clock="realtime", tick_s=0.002,
                  plant_factory=factory, ignore_config=True) as bus:
         time.sleep(1.0)
         lag = bus.unit.plant.realtime_lag_s()
@@ -327,7 +327,7 @@ def test_plant_behind_dwd_sim_with_the_driver(generated, cfg):
 
     unit = MotorUnitConfig.from_params(ModuleFiles.read(generated, "motor_unit").params)
     factory = plant_factory(arm="rigid_arm", config=cfg, generated=generated)
-    with can.Bus(interface="dwd-sim", channel="test-plant", clock="lockstep", seed=4,
+    with can.Bus(interface="dwd-sim-inproc", channel="test-plant", clock="lockstep", seed=4,
                  tick_s=TICK, plant_factory=factory, ignore_config=True) as bus:
         plant = bus.unit.plant
         assert isinstance(plant, MujocoPlant)

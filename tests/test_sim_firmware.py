@@ -9,9 +9,9 @@ import can
 import numpy as np
 import pytest
 
-from dwd_sim.can_interface import SimBus, SimUnit, register_plant
+from dwd_sim.can_interface import SimBus, SimUnit
 from dwd_sim.firmware import OVERTEMPERATURE_C, Corruption, SimMotor
-from dwd_sim.plant import MitLaw
+from dwd_sim.plant import MitLaw, register_plant
 from dwd_sim.simple_load import SimpleLoadParams
 from runtime.motors import protocol as p
 from runtime.motors.ranges import PARAMS_BY_NAME, ranges_for
@@ -329,7 +329,7 @@ def test_a_registered_plant_drives_the_bus_on_its_channel() -> None:
 
     register_plant("plant-test", factory)
     try:
-        with can.Bus(interface="dwd-sim", channel="plant-test", motor_ids=(1, 2)) as bus:
+        with can.Bus(interface="dwd-sim-inproc", channel="plant-test", motor_ids=(1, 2)) as bus:
             for cid in (1, 2):
                 bus.send(
                     can.Message(
@@ -390,7 +390,7 @@ def test_lockstep_same_seed_same_frames_bit_for_bit() -> None:
 
 
 def test_entry_point_opens_a_sim_bus() -> None:
-    with can.Bus(interface="dwd-sim", channel="ep", seed=3, tick_s=0.001) as bus:
+    with can.Bus(interface="dwd-sim-inproc", channel="ep", seed=3, tick_s=0.001) as bus:
         assert isinstance(bus, SimBus)
         assert bus.unit.tick_s == 0.001 and tuple(bus.unit.motors) == (1, 2, 3, 4)
     with pytest.raises(ValueError):

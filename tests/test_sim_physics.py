@@ -121,7 +121,7 @@ def test_attach_engages_at_every_host_rate(generated, rate_hz):
     arm = ARMS[0]
     factory = plant_factory(arm=arm, config=cfg, generated=generated)
     speed = 2.0
-    with can.Bus(interface="dwd-sim", channel=f"attach-{rate_hz}", clock="lockstep", seed=2,
+    with can.Bus(interface="dwd-sim-inproc", channel=f"attach-{rate_hz}", clock="lockstep", seed=2,
                  tick_s=1.0 / rate_hz, plant_factory=factory, ignore_config=True) as bus:
         plant = bus.unit.plant
         unit = MotorUnitConfig.from_params(plant.motor_unit.params)
@@ -157,7 +157,7 @@ def test_the_reported_torque_is_the_motors_and_the_tension_shows_in_feedback(gen
     arm = ARMS[-1]
     factory = plant_factory(arm=arm, config=cfg, generated=generated)
     tick = 0.002
-    with can.Bus(interface="dwd-sim", channel="torque-truth", clock="lockstep", seed=1,
+    with can.Bus(interface="dwd-sim-inproc", channel="torque-truth", clock="lockstep", seed=1,
                  tick_s=tick, plant_factory=factory, ignore_config=True) as bus:
         plant = bus.unit.plant
         plant.engage_all()

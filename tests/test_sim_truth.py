@@ -72,7 +72,7 @@ def test_truth_names_follow_the_manifests(generated, compiled, module):
 def test_truth_through_the_bus_world(generated):
     import can
 
-    with can.Bus(interface="dwd-sim", channel="truth-world", plant="mujoco",
+    with can.Bus(interface="dwd-sim-inproc", channel="truth-world", plant="mujoco",
                  generated=str(generated), ignore_config=True) as bus:
         assert bus.world.truth().modules == {}
         bus.world.attach(ARMS[0])
@@ -92,7 +92,7 @@ def test_the_world_reads_the_truth_once_per_instant(generated):
     """Two readers at one instant share one read; a step or a hand's change reads anew."""
     import can
 
-    with can.Bus(interface="dwd-sim", channel="truth-once", plant="mujoco",
+    with can.Bus(interface="dwd-sim-inproc", channel="truth-once", plant="mujoco",
                  generated=str(generated), ignore_config=True) as bus:
         world, plant = bus.world, bus.unit.plant
         world.attach(ARMS[0])

@@ -20,18 +20,22 @@ from typing import Any
 import can
 
 from runtime.errors import BusFault, ConfigError
+from runtime.motors.bus_time import BITRATE
 from runtime.motors.protocol import Frame
+from runtime.motors.sim_process import SimProcess
 
 log = logging.getLogger(__name__)
 
 #: The simulated motor-unit's channel when a spec does not name one.
 SIM_CHANNEL = "motor_unit"
-#: The RobStride bus rate; real adapters that take a bitrate are opened at it.
-BITRATE = 1_000_000
 #: Log formats `--can-log` accepts, by extension.
 LOG_SUFFIXES = (".log", ".blf", ".asc")
 
-_SPEC_HELP = "sim, sim-realtime, virtual:CHANNEL or INTERFACE:CHANNEL (e.g. socketcan:can0)"
+#: The simulated robot in its own process (`dwd sim serve`), and in this one (tests, benches).
+SIM_SPECS = {"sim": "lockstep", "sim-realtime": "realtime"}
+INPROC_SPECS = {"sim-inproc": "lockstep", "sim-inproc-realtime": "realtime"}
+_SPEC_HELP = ("sim, sim-realtime, sim-inproc, sim-inproc-realtime, virtual:CHANNEL or "
+              "INTERFACE:CHANNEL (e.g. socketcan:can0)")
 
 
 def frame_to_message(frame: Frame) -> can.Message:
@@ -51,20 +55,32 @@ def message_to_frame(msg: can.Message) -> Frame | None:
 def open_bus(spec: str, can_log: Path | None = None, **sim_options: Any) -> can.BusABC:
     """Open the bus named by `spec`; `sim_options` go to the dwd-sim interface only.
 
-    spec: "sim" (dwd-sim, lock-step clock), "sim-realtime" (dwd-sim paced to the
-    wall clock), "virtual:CHANNEL" (python-can's in-process bus, e.g. with
-    `dwd_sim.threaded.ThreadedFirmware` on the far end) or
-    "INTERFACE:CHANNEL" for a real adapter ("socketcan:can0", "pcan:PCAN_USBBUS1").
+    spec: "sim" (the simulated robot, `dwd sim serve`, as a child process with a
+    lock-step clock), "sim-realtime" (the same, paced to the wall clock),
+    "sim-inproc" / "sim-inproc-realtime" (the simulated unit inside this process:
+    tests and the firmware's benches reach its internals), "virtual:CHANNEL"
+    (python-can's in-process bus, e.g. with `dwd_sim.threaded.ThreadedFirmware` on
+    the far end) or "INTERFACE:CHANNEL" for a real adapter ("socketcan:can0").
     """
     if can_log is not None:
         check_log_path(can_log)
-    kwargs = _bus_kwargs(spec, sim_options)
+    process = None
+    if spec in SIM_SPECS:
+        process = SimProcess.start(clock=SIM_SPECS[spec], **{"plant": "simple", **sim_options})
+        kwargs = {"interface": "dwd-sim", "channel": SIM_CHANNEL, "socket_path": process.socket,
+                  "process": process, "ignore_config": True}
+    else:
+        kwargs = _bus_kwargs(spec, sim_options)
     try:
         bus = can.Bus(**kwargs)
-    except (can.CanInterfaceNotImplementedError, ImportError) as e:
-        raise ConfigError(f"cannot open CAN bus {spec!r}: {e}") from e
-    except (can.CanError, OSError, ValueError, TypeError) as e:
-        raise BusFault(f"cannot open CAN bus {spec!r}: {e}") from e
+    except BaseException as e:
+        if process is not None:
+            process.end()
+        if isinstance(e, can.CanInterfaceNotImplementedError | ImportError):
+            raise ConfigError(f"cannot open CAN bus {spec!r}: {e}") from e
+        if isinstance(e, can.CanError | OSError | ValueError | TypeError):
+            raise BusFault(f"cannot open CAN bus {spec!r}: {e}") from e
+        raise
     if can_log is None:
         return bus
     try:
@@ -84,10 +100,9 @@ def check_log_path(path: Path) -> None:
 
 
 def _bus_kwargs(spec: str, sim_options: dict[str, Any]) -> dict[str, Any]:
-    if spec in ("sim", "sim-realtime"):
-        clock = "lockstep" if spec == "sim" else "realtime"
-        options = {"channel": SIM_CHANNEL, "clock": clock, **sim_options}
-        return {"interface": "dwd-sim", "ignore_config": True, **options}
+    if spec in INPROC_SPECS:
+        options = {"channel": SIM_CHANNEL, "clock": INPROC_SPECS[spec], **sim_options}
+        return {"interface": "dwd-sim-inproc", "ignore_config": True, **options}
     if sim_options:
         raise ConfigError(f"simulator options {sorted(sim_options)} given for bus {spec!r}")
     interface, sep, channel = spec.partition(":")
@@ -129,6 +144,8 @@ class LoggingBus(can.BusABC):
         self.channel_info = f"{wrapped.channel_info} (logged to {log_path.name})"
         #: a simulated bus's world (the operator's hands), passed through; None on hardware
         self.world = getattr(wrapped, "world", None)
+        #: a lock-step simulator answers at once (the driver then never waits for a frame)
+        self.answers_at_once = bool(getattr(wrapped, "answers_at_once", False))
         super().__init__(channel=None, **kwargs)
         self._forward_filters = True
 

@@ -112,32 +112,13 @@ class MotorUnitDriver(MotorUnitRequests):
             raise
 
     def _setup(self, clear_faults: bool) -> None:
-        cfg, host = self.config, self._host
         self._filters_before = self.bus.filters
         try:
-            self.bus.set_filters(host_filters(host))
+            self.bus.set_filters(host_filters(self._host))
         except (can.CanError, OSError, NotImplementedError) as e:
             log.warning("receive filters not set (%s); frames are filtered in Python", e)
         self._reporting_off()
-        self._request_all(lambda m: p.stop(m.cfg.can_id, host, clear_fault=clear_faults), "stop")
-        self.write_param("run_mode", 0)
-        self.write_param("limit_torque", {m.cfg.name: m.cfg.torque_limit_nm for m in self._motors})
-        self.write_param("canTimeout", cfg.can_timeout_ms * CAN_TIMEOUT_TICKS_PER_S // 1000)
-        mech_pos = self.read_param("mechPos")
-        replies = self._request_all(lambda m: p.enable(m.cfg.can_id, host), "enable")
-        bad = []
-        for m in self._motors:
-            fb = replies[m.cfg.can_id]
-            assert isinstance(fb, p.Feedback)
-            position = m.counter.seed(fb.angle_rad, float(mech_pos[m.cfg.name]))
-            m.mode, m.faults = fb.mode, fb.faults
-            m.feedback = feedback_of(m, fb, position)
-            if fb.mode is not p.MotorMode.RUN or fb.faults:
-                bad.append(f"{m.cfg.name} (CAN id {m.cfg.can_id}): mode {fb.mode.name}, "
-                           f"faults {p.flag_names(fb.faults)}")
-            m.ledger.write_off()  # set-up is over: stray replies from here on answer nothing
-        if bad:
-            raise BusFault("motors did not enable: " + "; ".join(bad))
+        self._bring_up(self._motors, clear_faults)
         log.info("motor-unit enabled: %s", ", ".join(m.cfg.name for m in self._motors))
 
     def restart(self, names: Sequence[str]) -> None:
@@ -155,9 +136,16 @@ class MotorUnitDriver(MotorUnitRequests):
         unknown = sorted(set(names) - {m.cfg.name for m in motors})
         if unknown:
             raise ConfigError(f"restart: no motor named {', '.join(unknown)}")
+        self._bring_up(motors, clear_faults=True)
+        log.info("restarted %s", ", ".join(names))
+
+    def _bring_up(self, motors: Sequence[MotorState], clear_faults: bool) -> None:
+        """The motors' bring-up, at start and on restart: stop (clearing faults if asked), run
+        mode 0, limits and canTimeout (written to every motor: they are the same), turns
+        seeded from mechPos, enable; each request awaits its replies."""
         host, cfg = self._host, self.config
-        self._request_all(lambda m: p.stop(m.cfg.can_id, host, clear_fault=True),
-                          "stop and clear faults", motors=motors)
+        self._request_all(lambda m: p.stop(m.cfg.can_id, host, clear_fault=clear_faults),
+                          "stop and clear faults" if clear_faults else "stop", motors=motors)
         self.write_param("run_mode", 0)
         self.write_param("limit_torque", {m.cfg.name: m.cfg.torque_limit_nm for m in self._motors})
         self.write_param("canTimeout", cfg.can_timeout_ms * CAN_TIMEOUT_TICKS_PER_S // 1000)
@@ -174,11 +162,11 @@ class MotorUnitDriver(MotorUnitRequests):
             m.feedback = feedback_of(m, fb, position)
             m.stale_ticks = 0
             if fb.mode is not p.MotorMode.RUN or fb.faults:
-                bad.append(f"{m.cfg.name}: mode {fb.mode.name}, faults {p.flag_names(fb.faults)}")
-            m.ledger.write_off()
+                bad.append(f"{m.cfg.name} (CAN id {m.cfg.can_id}): mode {fb.mode.name}, "
+                           f"faults {p.flag_names(fb.faults)}")
+            m.ledger.write_off()  # set-up is over: stray replies from here on answer nothing
         if bad:
             raise BusFault("motors did not enable: " + "; ".join(bad))
-        log.info("restarted %s", ", ".join(names))
 
     def _reporting_off(self) -> None:
         """Active reporting (type 24) off: on old firmware its reports arrive as type 2 and
@@ -318,8 +306,9 @@ class MotorUnitDriver(MotorUnitRequests):
         # the tick.
         overtime_frames = _MAX_OVERTIME_FRAMES
         recv = self.bus.recv
+        at_once = self._at_once
         while waiting:
-            remaining = deadline - time.perf_counter()
+            remaining = 0.0 if at_once else deadline - time.perf_counter()
             if remaining <= 0.0:
                 if not overtime_frames:
                     return
@@ -331,7 +320,7 @@ class MotorUnitDriver(MotorUnitRequests):
                 self._bus_error(ev.BusError(ev.BusErrorKind.RECEIVE_FAILED, str(e)), tick, events)
                 return
             if msg is None:
-                if remaining <= 0.0:
+                if remaining <= 0.0 or at_once:
                     return
                 continue  # an interface may come back empty before its timeout: read on
             if self._handle(msg, tick, events):

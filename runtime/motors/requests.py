@@ -44,6 +44,9 @@ class MotorUnitRequests:
         self._host = config.host_id
         self._stage = 0  # requests here are tagged -1, -2, ...; the tick's by their tick number
         self._closed = False
+        #: a lock-step simulator: every frame that will come has come, so a read that finds
+        #: nothing returns at once instead of waiting out its timeout
+        self._at_once = bool(getattr(bus, "answers_at_once", False))
 
     # ------------------------------------------------------------------ requests outside the loop
 
@@ -147,11 +150,13 @@ class MotorUnitRequests:
             if remaining <= 0.0:
                 return
             try:
-                msg = self.bus.recv(remaining)
+                msg = self.bus.recv(0.0 if self._at_once else remaining)
             except (can.CanError, OSError) as e:
                 raise BusFault(f"receive failed during {what}: {e}") from e
             if msg is not None:
                 self._setup_reply(msg, stage, accept, replies)
+            elif self._at_once:
+                return
 
     def _setup_reply(self, msg: can.Message, stage: int, accept: Callable[[p.Reply], bool],
                      replies: dict[int, p.Reply]) -> None:
@@ -184,7 +189,7 @@ class MotorUnitRequests:
         """Read and drop up to `most` frames, until none arrives for `quiet_s`."""
         for _ in range(most):
             try:
-                msg = self.bus.recv(quiet_s)
+                msg = self.bus.recv(0.0 if self._at_once else quiet_s)
             except (can.CanError, OSError):
                 return
             if msg is None:

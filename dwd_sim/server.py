@@ -1,0 +1,325 @@
+"""`dwd sim serve`: the simulated robot (firmware, MuJoCo plant, the bus) in its own process.
+
+The host reaches it as the `dwd-sim` python-can interface (`dwd_sim.client`)
+over one AF_UNIX socket (`dwd_sim.sim_wire`), so the operator's process holds
+only what the robot computer runs, and neither side's work or GIL stalls the
+other's. `--bus sim` and `sim-realtime` start it as a child process.
+
+Clocks, as the in-process `dwd-sim-inproc` bus (`dwd_sim.can_interface`):
+lock-step answers each host message at once with every frame then due and
+advances the plant one tick once every motor has been commanded; real time
+advances the plant every `tick_s` of wall-clock time on a clock thread.
+
+The bus takes its time (real time): each frame holds the simulated bus for its
+bits with stuffing at `--bitrate` (`runtime.motors.bus_time`), one frame after
+another; a tick's commands go first (type 1 outranks type 2 in arbitration), so
+the replies follow them. A frame already on the bus is never pre-empted. In
+lock-step, simulated time moves with the ticks only: `--rate` is checked
+against the bus's capacity before a session starts instead.
+
+The host dying (its connection closing without a goodbye) is what the robot
+sees when the host computer crashes: no more commands. The motors' canTimeout
+then drops them to reset mode by themselves; the server reports when, and exits.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import json
+import logging
+import os
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from typing import Any
+
+from dwd_sim import sim_wire as w
+from dwd_sim.can_interface import CLOCKS, SimUnit, plant_factory_named
+from dwd_sim.world import SimWorld
+from runtime.motors import protocol as p
+from runtime.motors.bus_time import BITRATE, frame_bits
+
+log = logging.getLogger("dwd_sim.server")
+ACCEPT_TIMEOUT_S = 60.0
+HOST_GONE_WAIT_S = 3.0  # how long the motors get to time out alone after the host died
+
+
+def say(line: str) -> None:
+    print(f"dwd sim serve: {line}", file=sys.stderr, flush=True)
+
+
+class SimServer:
+    """One simulated motor-unit served on one socket, to one host."""
+
+    def __init__(self, path: str, *, clock: str = "lockstep", bitrate: int = BITRATE,
+                 plant: str | None = "mujoco", generated: str = "generated",
+                 sim_config: str | None = None, **unit: Any) -> None:
+        if clock not in CLOCKS:
+            raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
+        self.path, self.clock, self.bitrate = path, clock, int(bitrate)
+        self.lockstep = clock == "lockstep"
+        self._cond = threading.Condition()
+        self._ready: deque[p.Frame] = deque()
+        self._queue: list[tuple[float, int, p.Frame]] = []
+        self._seq = itertools.count()
+        self._base_s: float | None = None  # real time: when the command being handled arrived
+        self._bus_free_s = 0.0
+        self.bus_busy_s = 0.0  # simulated bus time carried so far
+        self._stop = threading.Event()
+        self._quit = False
+        self.unit = SimUnit(plant_factory=plant_factory_named(plant, sim_config, generated),
+                            lockstep=self.lockstep, emit=self._emit, **unit)
+        self.world = SimWorld(self.unit) if hasattr(self.unit.plant, "attach") else None
+        self._last_frame_s = time.monotonic()
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._listener.bind(path)
+        self._listener.listen(2)
+
+    # ------------------------------------------------------------------ the bus's timing
+
+    def _slot(self, ready_s: float, arb: int, data: bytes) -> float:
+        """Put a frame on the bus no earlier than `ready_s`; when its last bit is through."""
+        bus_s = frame_bits(arb, data) / self.bitrate
+        self.bus_busy_s += bus_s
+        end = max(ready_s, self._bus_free_s) + bus_s
+        self._bus_free_s = end
+        return end
+
+    def _emit(self, delay_s: float, frame: p.Frame) -> None:
+        """The motors send a frame (called under the unit's lock)."""
+        with self._cond:
+            if self.lockstep:
+                if delay_s == 0.0 and not self._queue:
+                    self._ready.append(frame)
+                else:
+                    heapq.heappush(self._queue, (self.unit.time_s + delay_s, next(self._seq),
+                                                 frame))
+                return
+            base = time.monotonic() if self._base_s is None else self._base_s
+            due = self._slot(base + delay_s, frame.arbitration_id, frame.data)
+            heapq.heappush(self._queue, (due, next(self._seq), frame))
+            self._cond.notify()
+
+    def _due_lockstep(self) -> list[tuple[int, bytes]]:
+        out = [(f.arbitration_id, f.data) for f in self._ready]
+        self._ready.clear()
+        q, now = self._queue, self.unit.time_s
+        while q and q[0][0] <= now:
+            f = heapq.heappop(q)[2]
+            out.append((f.arbitration_id, f.data))
+        return out
+
+    # ------------------------------------------------------------------ serving
+
+    def serve(self) -> int:
+        """Accept the host's two connections, serve until it says goodbye or goes away."""
+        print(json.dumps({"ready": self.path, "pid": os.getpid(), "clock": self.clock,
+                          "world": self.world is not None, "tick_s": self.unit.tick_s,
+                          "bitrate": self.bitrate}), flush=True)
+        conns = self._accept()
+        if conns is None:
+            return 1
+        bus, hands = conns
+        threading.Thread(target=self._serve_hands, args=(hands,), name="hands",
+                         daemon=True).start()
+        if not self.lockstep:
+            threading.Thread(target=self._pace, name="clock", daemon=True).start()
+            threading.Thread(target=self._deliver, args=(bus,), name="deliver",
+                             daemon=True).start()
+        try:
+            self._serve_bus(bus)
+        finally:
+            self._stop.set()
+            with self._cond:
+                self._cond.notify_all()
+        if self._quit:
+            return 0
+        return self._host_gone()
+
+    def _accept(self) -> tuple[socket.socket, socket.socket] | None:
+        self._listener.settimeout(ACCEPT_TIMEOUT_S)
+        roles: dict[bytes, socket.socket] = {}
+        try:
+            while len(roles) < 2:
+                conn, _ = self._listener.accept()
+                conn.settimeout(None)
+                roles[conn.recv(1)] = conn
+        except TimeoutError:
+            say(f"no host connected within {ACCEPT_TIMEOUT_S:g} s; exiting")
+            return None
+        finally:
+            self._listener.close()
+            os.unlink(self.path)
+        if set(roles) != {w.ROLE_BUS, w.ROLE_HANDS}:
+            say(f"a host connected with roles {sorted(roles)}; exiting")
+            return None
+        return roles[w.ROLE_BUS], roles[w.ROLE_HANDS]
+
+    def _serve_bus(self, sock: socket.socket) -> None:
+        buf = bytearray(w.MAX_MESSAGE)
+        unit = self.unit
+        while True:
+            try:
+                n = sock.recv_into(buf)
+            except OSError:
+                n = 0
+            if n == 0:
+                return
+            self._last_frame_s = time.monotonic()
+            frames = w.unpack_frames(buf, n)
+            if self.lockstep:
+                with unit.lock:
+                    for arb, data in frames:
+                        unit.receive(p.Frame(arb, data))
+                    with self._cond:
+                        out = self._due_lockstep()
+                try:
+                    sock.send(w.pack_frames(out))
+                except OSError:
+                    return
+                continue
+            with unit.lock:  # real time: every command after the one before it on the bus
+                with self._cond:
+                    ends = [self._slot(self._last_frame_s, arb, data) for arb, data in frames]
+                for (arb, data), end in zip(frames, ends, strict=True):
+                    self._base_s = end
+                    unit.receive(p.Frame(arb, data))
+                self._base_s = None
+
+    def _deliver(self, sock: socket.socket) -> None:
+        """Real time: send the host each frame once its last bit is through."""
+        q = self._queue
+        while not self._stop.is_set():
+            with self._cond:
+                now = time.monotonic()
+                while not q or q[0][0] > now:
+                    self._cond.wait(None if not q else q[0][0] - now)
+                    if self._stop.is_set():
+                        return
+                    now = time.monotonic()
+                out = []
+                while q and q[0][0] <= now:
+                    f = heapq.heappop(q)[2]
+                    out.append((f.arbitration_id, f.data))
+            try:
+                sock.send(w.pack_frames(out))
+            except OSError:
+                return
+
+    def _pace(self) -> None:
+        """The real-time clock: one `tick_s` advance per `tick_s` of wall-clock time."""
+        tick_s = self.unit.tick_s
+        next_s = time.monotonic() + tick_s
+        dropped_s = 0.0
+        while not self._stop.is_set():
+            delay = next_s - time.monotonic()
+            if delay > 0.0 and self._stop.wait(delay):
+                break
+            self.unit.advance(tick_s)
+            next_s += tick_s
+            behind = time.monotonic() - next_s
+            if behind > 0.1:
+                dropped_s += behind
+                say(f"the real-time clock fell {behind:.3f} s behind the wall clock "
+                    f"({dropped_s:.3f} s dropped so far); simulated time now lags")
+                next_s = time.monotonic() + tick_s
+
+    def _serve_hands(self, sock: socket.socket) -> None:
+        while True:
+            try:
+                data = sock.recv(w.MAX_CALL)
+            except OSError:
+                return
+            if not data:
+                return
+            target, name, args = w.pickle.loads(data)
+            try:
+                value = self._call(target, name, args)
+            except Exception as exc:
+                w.answer(sock, False, exc)
+            else:
+                w.answer(sock, True, value)
+
+    def _call(self, target: str, name: str, args: tuple) -> Any:
+        if target == "world" and self.world is not None and not name.startswith("_"):
+            return getattr(self.world, name)(*args)
+        unit = self.unit
+        if target == "server":
+            if name == "quit":
+                self._quit = True
+                return None
+            if name == "info":
+                return {"tick_s": unit.tick_s, "time_s": unit.time_s, "ticks": unit.ticks,
+                        "bus_busy_s": self.bus_busy_s, "motor_ids": unit.motor_ids}
+        if target == "unit" and name in ("power_cycle", "advance", "run_for"):
+            return getattr(unit, name)(*args)
+        if target == "motor":
+            cid, *rest = args
+            with unit.lock:
+                m = unit.motors[cid]
+                if name == "law_terms":
+                    return m.law_terms()
+                if name == "mode":
+                    return m.mode
+                if name == "set_fault":
+                    setattr(m.faults, rest[0], rest[1])
+                    return None
+                if name == "fault_call" and not rest[0].startswith("_"):
+                    return getattr(m.faults, rest[0])(*rest[1:])
+        raise ValueError(f"dwd sim serve: no such call {target}.{name}")
+
+    def _host_gone(self) -> int:
+        """The host went away without a goodbye: the motors are left to their canTimeout."""
+        unit = self.unit
+        say("the host's connection closed without a goodbye (it died?): no more commands; "
+            "the motors are left to their canTimeout")
+        started_sim, started = unit.time_s, self._last_frame_s
+        while True:
+            with unit.lock:
+                reset = all(m.mode is p.MotorMode.RESET and not any(m.law_terms()[:3])
+                            for m in unit.motors.values())
+                waited = unit.time_s - started_sim if self.lockstep else (
+                    time.monotonic() - started)
+            if reset:
+                say(f"every motor in reset mode {waited:.3f} s after the host's last frame")
+                return 0
+            if waited > HOST_GONE_WAIT_S:
+                say(f"motors still enabled {waited:.1f} s after the host's last frame "
+                    "(canTimeout not set?)")
+                return 1
+            if self.lockstep:
+                unit.advance(unit.tick_s)
+            else:
+                time.sleep(unit.tick_s)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    from runtime.errors import ConfigError
+
+    ap = argparse.ArgumentParser(prog="dwd sim serve", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--socket", required=True, help="the AF_UNIX socket path to listen on")
+    ap.add_argument("--clock", choices=CLOCKS, default="lockstep")
+    ap.add_argument("--tick-s", type=float, default=0.002, help="the plant's tick (s)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--motor-ids", default="1,2,3,4", help="comma-separated CAN ids")
+    ap.add_argument("--host-id", type=int, default=0xFD)
+    ap.add_argument("--plant", choices=("mujoco", "simple"), default="mujoco")
+    ap.add_argument("--generated", default="generated")
+    ap.add_argument("--sim-config", default=None)
+    ap.add_argument("--bitrate", type=int, default=BITRATE, help="the simulated bus (bit/s)")
+    args = ap.parse_args(argv)
+    try:
+        ids = tuple(int(i) for i in args.motor_ids.split(","))
+    except ValueError:
+        raise ConfigError(f"--motor-ids {args.motor_ids!r}: give CAN ids like 1,2,3,4") from None
+    if args.bitrate <= 0:
+        raise ConfigError(f"--bitrate {args.bitrate}: must be positive")
+    server = SimServer(args.socket, clock=args.clock, bitrate=args.bitrate, plant=args.plant,
+                       generated=args.generated, sim_config=args.sim_config,
+                       tick_s=args.tick_s, seed=args.seed, motor_ids=ids, host_id=args.host_id)
+    return server.serve()
