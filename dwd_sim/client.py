@@ -112,6 +112,11 @@ class SimClientBus(can.BusABC):
             except w.PeerGone as e:
                 raise self._gone(str(e)) from None
 
+    @property
+    def gone(self) -> str | None:
+        """Why the simulated robot cannot answer any more (None while it runs)."""
+        return self._dead
+
     # ------------------------------------------------------------------ python-can
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:

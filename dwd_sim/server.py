@@ -276,13 +276,13 @@ class SimServer:
         unit = self.unit
         say("the host's connection closed without a goodbye (it died?): no more commands; "
             "the motors are left to their canTimeout")
-        started_sim, started = unit.time_s, self._last_frame_s
+        # the clock thread has stopped: time passes here, in the unit's ticks (real time: at
+        # the wall clock's pace), from the host's last frame on
+        waited = time.monotonic() - self._last_frame_s if not self.lockstep else 0.0
         while True:
             with unit.lock:
                 reset = all(m.mode is p.MotorMode.RESET and not any(m.law_terms()[:3])
                             for m in unit.motors.values())
-                waited = unit.time_s - started_sim if self.lockstep else (
-                    time.monotonic() - started)
             if reset:
                 say(f"every motor in reset mode {waited:.3f} s after the host's last frame")
                 return 0
@@ -290,10 +290,10 @@ class SimServer:
                 say(f"motors still enabled {waited:.1f} s after the host's last frame "
                     "(canTimeout not set?)")
                 return 1
-            if self.lockstep:
-                unit.advance(unit.tick_s)
-            else:
+            if not self.lockstep:
                 time.sleep(unit.tick_s)
+            unit.advance(unit.tick_s)
+            waited += unit.tick_s
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,22 +1,31 @@
 """`dwd bench loop`: the real-time loop with an arm and an end-effector in CONTROL, moving.
 
-For each rate: open `sim-realtime` (the simulator in this process, reached as
-the `dwd-sim` CAN interface), attach, engage and calibrate the first arm and
+For each rate: open `sim-realtime` (the simulated robot, `dwd sim serve`, in
+its own process, reached as the `dwd-sim` CAN interface; or `--bus` a real
+one, e.g. `socketcan:can0` on the robot), attach, engage and calibrate the first arm and
 end-effector of `generated/` through the operator's commands, then measure
 `--seconds` of the loop while the arm moves between two poses and the
 gripper opens and closes. Figures per rate: achieved rate, overrun ratio, and
 the tick's compute time (driver exchange, both control steps, bookkeeping;
 median and p99), first without recording, then with the session recorded as `dwd
 run` records it (the recorder's cost is the difference). Engagement and
-calibration are not timed.
+calibration are not timed. A rate the bus cannot carry for the motor-unit's
+motors is not run: its row says what the bus carries and why.
+
+Every row also gives the loop thread's CPU time per tick beside the whole
+process's (recorder, truth reader and python-can threads included) and the
+machine's load average: on a shared machine the wall-clock figures (achieved
+rate, overruns) suffer first, the thread's CPU time least.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -24,12 +33,12 @@ import numpy as np
 
 from runtime.catalog import Catalog
 from runtime.commands import execute
-from runtime.errors import DwdError
+from runtime.errors import ConfigError, DwdError
 from runtime.recording import Recorder
-from runtime.run import RunOptions, open_session
+from runtime.run import RunOptions, check_bus_rate, open_session
 from runtime.session_recording import SessionRecorder
 
-RATES_HZ = (500.0, 1000.0)
+RATES_HZ = (500.0, 800.0, 1000.0)
 
 
 def _pick(catalog: Catalog) -> tuple[str, str]:
@@ -46,22 +55,36 @@ def _pick(catalog: Catalog) -> tuple[str, str]:
 
 def _measure(s: Any, seconds: float, arm: str, ee: str, poses: list) -> dict:
     s.at_boundary(s.loop.reset_figures)
+    cpu0 = time.process_time()
     for k in range(max(1, int(seconds))):
         execute(s, "target " + " ".join(f"{v:.5f}" for v in poses[k % 2]))
         execute(s, f"open {ee}" if k % 2 else f"grasp {ee} L1")
         s.advance(1.0)
     f = s.at_boundary(s.loop.figures)
+    process_us = (time.process_time() - cpu0) * 1e6 / max(f.ticks, 1)
     return {"achieved_hz": round(f.achieved_hz, 1),
             "overrun_ratio": round(f.overruns / max(f.ticks, 1), 4),
             "tick_us_median": round(f.tick_us_median, 1), "tick_us_p99": round(f.tick_us_p99, 1),
             "tick_us_max": round(f.tick_us_max, 1), "ticks": f.ticks,
-            "period_jitter_us": round(f.period_jitter_us, 1)}
+            "period_jitter_us": round(f.period_jitter_us, 1),
+            "wall_us_median": round(f.wall_us_median, 1),
+            "process_cpu_us_per_tick": round(process_us, 1),
+            "load_average_1min": round(os.getloadavg()[0], 2)}
 
 
 def run_rate(rate_hz: float, seconds: float, generated: Path, arm: str, ee: str,
-             log: bool, record_dir: Path | None) -> list[dict]:
+             log: bool, record_dir: Path | None, bus: str = "sim-realtime") -> list[dict]:
     """One set-up at `rate_hz`, measured without recording, then (record_dir) with it."""
-    opts = RunOptions(bus="sim-realtime", rate_hz=rate_hz, generated=generated)
+    opts = RunOptions(bus=bus, rate_hz=rate_hz, generated=generated)
+    unit = Catalog(generated).motor_unit().unit
+    assert unit is not None
+    try:
+        check_bus_rate(rate_hz, unit)
+    except ConfigError as e:
+        if log:
+            print(f"{rate_hz:6.0f} Hz: not run: {e}", file=sys.stderr, flush=True)
+        return [{"rate_hz": rate_hz, "recording": False, "achieved_hz": None,
+                 "refused": str(e).removeprefix(f"--rate {rate_hz:g} Hz: ")}]
     runs = []
     with open_session(opts, []) as s:
         s.start_thread()
@@ -100,7 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     ap.add_argument("--seconds", type=float, default=10.0, help="measured seconds per rate")
     ap.add_argument("--rates", default=",".join(f"{r:g}" for r in RATES_HZ),
-                    help="comma-separated control rates (default 500,1000)")
+                    help="comma-separated control rates (default 500,800,1000)")
+    ap.add_argument("--bus", default="sim-realtime",
+                    help="the bus (default sim-realtime; on the robot socketcan:can0)")
     ap.add_argument("--generated", type=Path, default=Path("generated"))
     ap.add_argument("--no-record", action="store_true",
                     help="skip the second measurement with the session recorded")
@@ -117,14 +142,20 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="dwd-bench-loop-") as tmp:
         record_dir = None if args.no_record else Path(tmp)
         runs = [run for r in rates for run in run_rate(r, args.seconds, args.generated, arm,
-                                                        ee, not args.json, record_dir)]
+                                                        ee, not args.json, record_dir,
+                                                        args.bus)]
     if args.json:
         print(json.dumps({"modules": [arm, ee], "runs": runs}, indent=1))
         return 0
     print(f"{'rate Hz':>8s} {'recorded':>9s} {'achieved':>9s} {'overruns':>9s} "
           f"{'tick µs median':>15s} {'p99':>7s} {'max':>8s}")
     for r in runs:
+        if r["achieved_hz"] is None:
+            print(f"{r['rate_hz']:8.0f}  not run: {r['refused']}")
+            continue
         print(f"{r['rate_hz']:8.0f} {'yes' if r['recording'] else 'no':>9s} "
               f"{r['achieved_hz']:9.1f} {100 * r['overrun_ratio']:8.2f}% "
-              f"{r['tick_us_median']:15.1f} {r['tick_us_p99']:7.1f} {r['tick_us_max']:8.0f}")
-    return 0 if all(np.isfinite(r["tick_us_median"]) for r in runs) else 1
+              f"{r['tick_us_median']:15.1f} {r['tick_us_p99']:7.1f} {r['tick_us_max']:8.0f}"
+              f"   process CPU {r['process_cpu_us_per_tick']:.0f} µs/tick, load "
+              f"{r['load_average_1min']:g}")
+    return 0 if all(np.isfinite(r["tick_us_median"]) for r in runs if r["achieved_hz"]) else 1

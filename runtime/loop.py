@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from runtime.errors import BusFault
 from runtime.motors.driver import MotorUnitDriver
 from runtime.motors.events import TickResult
 from runtime.notes import NoteSink
@@ -94,6 +95,8 @@ class ControlLoop:
         if self._t0 is None:
             self._t0 = started
         result = self.driver.tick(self.robot.commands)
+        if result.events and getattr(bus, "gone", None):  # a simulated robot that died
+            raise BusFault(bus.gone)
         self.t_s = t_s = (started - self._t0) if self.realtime else self.ticks * self.period_s
         safety = self.safety
         if safety is not None:

@@ -23,6 +23,8 @@ from runtime.catalog import Catalog
 from runtime.errors import ConfigError, DwdError
 from runtime.loop import ControlLoop
 from runtime.motors.bus import open_bus
+from runtime.motors.bus_time import BITRATE, max_rate_hz
+from runtime.motors.config import MotorUnitConfig
 from runtime.motors.driver import MotorUnitDriver
 from runtime.notes import Note, NoteSink
 from runtime.recording import Recorder, timestamped_path
@@ -32,6 +34,8 @@ from runtime.session_recording import SessionRecorder
 
 DEFAULT_RATE_HZ = 500.0
 SIM_BUSES = ("sim", "sim-realtime")
+INPROC_BUSES = ("sim-inproc", "sim-inproc-realtime")  # the simulator in this process (tests)
+LOCKSTEP_BUSES = ("sim", "sim-inproc")
 
 
 class Terminated(Exception):
@@ -57,7 +61,8 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
                          "(socketcan:can0, pcan:PCAN_USBBUS1, slcan:/dev/ttyACM0)")
     ap.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
                     help=f"control rate (default {DEFAULT_RATE_HZ:g} Hz; one 1 Mbit/s bus "
-                         "carries at most about 780-950 four-motor ticks per second)")
+                         "carries about 850 four-motor ticks a second: a rate above what it "
+                         "carries for the motor-unit's motors is refused with the figure)")
     ap.add_argument("--can-log", type=Path, metavar="FILE",
                     help="write every CAN frame (.log candump, .blf, .asc)")
     ap.add_argument("--sim-config", type=Path, metavar="FILE",
@@ -75,7 +80,7 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
 def options_from(args: argparse.Namespace) -> RunOptions:
     if not 1.0 <= args.rate <= 2000.0:
         raise ConfigError(f"--rate {args.rate:g}: use 1..2000 Hz (500 is the default)")
-    sim = args.bus in SIM_BUSES
+    sim = args.bus in SIM_BUSES + INPROC_BUSES
     if args.sim_config is not None and not sim:
         raise ConfigError(f"--sim-config is for the simulator; --bus {args.bus} is hardware")
     if args.sim_config is not None and not args.sim_config.is_file():
@@ -98,8 +103,9 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
     unit_module = catalog.motor_unit()
     unit = unit_module.unit
     assert unit is not None
+    check_bus_rate(opts.rate_hz, unit)
     period = 1.0 / opts.rate_hz
-    sim = opts.bus in SIM_BUSES
+    sim = opts.bus in SIM_BUSES + INPROC_BUSES
     extra = {}
     if sim:
         extra = {"plant": "mujoco", "generated": str(opts.generated), "tick_s": period,
@@ -120,17 +126,29 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
         driver.start()
         stack.callback(driver.close)
         robot = Robot(unit, period, settings)
-        loop = ControlLoop(driver, robot, opts.rate_hz, realtime=opts.bus != "sim",
-                           notes=lambda n: None)
+        loop = ControlLoop(driver, robot, opts.rate_hz,
+                           realtime=opts.bus not in LOCKSTEP_BUSES, notes=lambda n: None)
         session = Session(bus, driver, robot, loop, catalog, sinks, opts.seed)
         if rec is not None:
-            recorder = SessionRecorder(rec, session, truth_every=1 if opts.bus == "sim" else max(
-                1, round(opts.rate_hz / 100)))
+            recorder = SessionRecorder(rec, session, truth_every=1 if not loop.realtime
+                                       else max(1, round(opts.rate_hz / 100)))
             recorder.attach_to(session)
             session.recording = recorder
             stack.callback(recorder.close)
         stack.callback(session.close)
         yield session
+
+
+def check_bus_rate(rate_hz: float, unit: MotorUnitConfig) -> None:
+    """Refuse a rate one bus cannot carry: every motor's command and reply, every tick."""
+    typical_hz, worst_hz = max_rate_hz([(m.can_id, m.ranges) for m in unit.motors],
+                                       unit.host_id)
+    if rate_hz > typical_hz:
+        raise ConfigError(
+            f"--rate {rate_hz:g} Hz: one {BITRATE / 1e6:g} Mbit/s CAN bus carries at most "
+            f"{typical_hz:.0f} ticks a second for the motor-unit's {len(unit.motors)} motors "
+            f"(a command and its reply each, with bit stuffing; {worst_hz:.0f} at the worst "
+            f"stuffing); use --rate {int(typical_hz // 50 * 50)} or less")
 
 
 def _open_recorder(opts: RunOptions) -> Recorder | None:
@@ -139,7 +157,7 @@ def _open_recorder(opts: RunOptions) -> Recorder | None:
     opts.record.parent.mkdir(parents=True, exist_ok=True)
     # lock-step: simulated time may wait for the writer; real time: the loop never waits
     return Recorder.open(opts.record, recording_name=opts.record.stem,
-                         wait_when_behind=opts.bus == "sim")
+                         wait_when_behind=opts.bus in LOCKSTEP_BUSES)
 
 
 @contextlib.contextmanager

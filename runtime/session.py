@@ -88,7 +88,10 @@ class Session:
                 self.loop.pace()
         except BaseException as exc:  # the loop died: make the robot safe, tell the operator
             self.failure = exc
-            log.exception("control loop stopped")
+            if isinstance(exc, DwdError):  # the operator's one line (the robot's side died)
+                log.error("control loop stopped: %s", exc)
+            else:
+                log.exception("control loop stopped")
             self._emergency(f"control loop stopped: {exc}")
         finally:
             self._drain(cancel=True)

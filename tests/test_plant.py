@@ -290,8 +290,8 @@ def test_real_time_clock_keeps_up_and_reports_its_lag(generated, cfg):
     import can
 
     factory = plant_factory(arm="rigid_arm", config=cfg, generated=generated)
-    with can.Bus(interface="dwd-sim-inproc", channel="test-plant-rt", clock="realtime", tick_s=0.002,
-                 plant_factory=factory, ignore_config=True) as bus:
+    with can.Bus(interface="dwd-sim-inproc", channel="test-plant-rt", clock="realtime",
+                 tick_s=0.002, plant_factory=factory, ignore_config=True) as bus:
         time.sleep(1.0)
         lag = bus.unit.plant.realtime_lag_s()
         simulated = bus.unit.time_s

@@ -89,11 +89,12 @@ def test_after_a_power_cycle_the_driver_is_whole_turns_off_the_shaft() -> None:
 
 
 def test_the_velocity_noise_comes_from_the_plants_sim_config(generated) -> None:
-    with can.Bus(interface="dwd-sim-inproc", channel="noise", plant="mujoco", generated=str(generated),
-                 sim_config={"motor": {"velocity_noise_rad_s": 0.0}}, ignore_config=True) as bus:
+    with can.Bus(interface="dwd-sim-inproc", channel="noise", plant="mujoco",
+                 generated=str(generated), sim_config={"motor": {"velocity_noise_rad_s": 0.0}},
+                 ignore_config=True) as bus:
         assert all(m.velocity_noise_rad_s == 0.0 for m in bus.unit.motors.values())
-    with can.Bus(interface="dwd-sim-inproc", channel="noise2", plant="mujoco", generated=str(generated),
-                 velocity_noise_rad_s=0.01, ignore_config=True) as bus:
+    with can.Bus(interface="dwd-sim-inproc", channel="noise2", plant="mujoco",
+                 generated=str(generated), velocity_noise_rad_s=0.01, ignore_config=True) as bus:
         assert all(m.velocity_noise_rad_s == 0.01 for m in bus.unit.motors.values())
 
 

@@ -188,6 +188,11 @@ class LoggingBus(can.BusABC):
         return self.wrapped.state
 
     @property
+    def gone(self) -> str | None:
+        """A simulated robot that died, as the wrapped bus says (None: running, or hardware)."""
+        return getattr(self.wrapped, "gone", None)
+
+    @property
     def sim_cpu_s(self) -> float | None:
         """A simulated bus's own CPU time on the caller's thread (None on hardware)."""
         return getattr(self.wrapped, "sim_cpu_s", None)

@@ -39,7 +39,7 @@ from collections.abc import Sequence
 
 import can
 
-from runtime.errors import BusFault, ConfigError, MisuseError
+from runtime.errors import ConfigError, MisuseError
 from runtime.motors import events as ev
 from runtime.motors import protocol as p
 from runtime.motors.bus import frame_to_message
@@ -48,7 +48,6 @@ from runtime.motors.config import MotorUnitConfig
 from runtime.motors.events import MotorCommand
 from runtime.motors.ledger import PROBE_AFTER
 from runtime.motors.motor_state import MotorState, feedback_of
-from runtime.motors.ranges import CAN_TIMEOUT_TICKS_PER_S
 from runtime.motors.requests import FEEDBACK, READ, MotorUnitRequests
 
 log = logging.getLogger(__name__)
@@ -56,8 +55,9 @@ log = logging.getLogger(__name__)
 #: Frames a tick reads before sending (left from the last tick) and after its deadline, at most.
 _MAX_STALE_FRAMES = 64
 _MAX_OVERTIME_FRAMES = 16
-#: How long set-up listens for stray frames after switching active reporting off.
-_QUIET_S = 0.02
+#: How long the stop waits for a motor's reply before its next frame (a reply takes < 1 ms).
+STOP_REPLY_WAIT_S = 0.005
+_CLOSING = -1_000_000  # the ledger tag of the shut-down frames
 
 
 class MotorUnitDriver(MotorUnitRequests):
@@ -139,55 +139,20 @@ class MotorUnitDriver(MotorUnitRequests):
         self._bring_up(motors, clear_faults=True)
         log.info("restarted %s", ", ".join(names))
 
-    def _bring_up(self, motors: Sequence[MotorState], clear_faults: bool) -> None:
-        """The motors' bring-up, at start and on restart: stop (clearing faults if asked), run
-        mode 0, limits and canTimeout (written to every motor: they are the same), turns
-        seeded from mechPos, enable; each request awaits its replies."""
-        host, cfg = self._host, self.config
-        self._request_all(lambda m: p.stop(m.cfg.can_id, host, clear_fault=clear_faults),
-                          "stop and clear faults" if clear_faults else "stop", motors=motors)
-        self.write_param("run_mode", 0)
-        self.write_param("limit_torque", {m.cfg.name: m.cfg.torque_limit_nm for m in self._motors})
-        self.write_param("canTimeout", cfg.can_timeout_ms * CAN_TIMEOUT_TICKS_PER_S // 1000)
-        mech_pos = self.read_param("mechPos")
-        replies = self._request_all(lambda m: p.enable(m.cfg.can_id, host), "enable",
-                                    motors=motors)
-        bad = []
-        for m in motors:
-            fb = replies[m.cfg.can_id]
-            assert isinstance(fb, p.Feedback)
-            m.counter.reset()
-            position = m.counter.seed(fb.angle_rad, float(mech_pos[m.cfg.name]))
-            m.mode, m.faults = fb.mode, fb.faults
-            m.feedback = feedback_of(m, fb, position)
-            m.stale_ticks = 0
-            if fb.mode is not p.MotorMode.RUN or fb.faults:
-                bad.append(f"{m.cfg.name} (CAN id {m.cfg.can_id}): mode {fb.mode.name}, "
-                           f"faults {p.flag_names(fb.faults)}")
-            m.ledger.write_off()  # set-up is over: stray replies from here on answer nothing
-        if bad:
-            raise BusFault("motors did not enable: " + "; ".join(bad))
-
-    def _reporting_off(self) -> None:
-        """Active reporting (type 24) off: on old firmware its reports arrive as type 2 and
-        would look like replies. Whether the motor answers this is not documented, so nothing
-        is awaited; what arrives while the bus goes quiet is dropped."""
-        for m in self._motors:
-            try:
-                self.bus.send(frame_to_message(p.active_report(m.cfg.can_id, self._host,
-                                                               enabled=False)))
-            except (can.CanError, OSError) as e:
-                raise BusFault(f"cannot send active-report-off to {m.cfg.name}: {e}") from e
-        self._drain_quietly(_MAX_STALE_FRAMES, _QUIET_S)
-
     def close(self) -> None:
-        """Zero torque, then stop, to every motor; safe to call twice, never raises on the bus."""
+        """Zero torque, then stop, to every motor, each only once the motor has answered what
+        it was sent before (a few ms at most); safe to call twice, never raises on the bus."""
         if self._closed:
             return
         self._closed = True
         if not self._started:
             return
+        gone = getattr(self.bus, "gone", None)
+        if gone:  # a simulated robot that died: nobody to stop, nothing to send
+            log.info("motor-unit not stopped: %s", gone)
+            return
         host = self._host
+        self._settle(STOP_REPLY_WAIT_S)  # the last tick's replies still on their way
         for make in (
             lambda m: p.operation_control(m.cfg.can_id, m.cfg.ranges),
             lambda m: p.stop(m.cfg.can_id, host),
@@ -197,7 +162,9 @@ class MotorUnitDriver(MotorUnitRequests):
                     self.bus.send(frame_to_message(make(m)))
                 except (can.CanError, OSError) as e:
                     log.error("shut-down frame to %s not sent: %s", m.cfg.name, e)
-        self._drain_quietly(2 * len(self._motors), 0.05)
+                    continue
+                m.ledger.sent(_CLOSING, FEEDBACK)
+            self._settle(STOP_REPLY_WAIT_S)
         try:
             self.bus.set_filters(self._filters_before)
         except (can.CanError, OSError, NotImplementedError) as e:

@@ -21,11 +21,14 @@ from runtime.motors.bus import frame_to_message
 from runtime.motors.bus_errors import classify, loses_frames
 from runtime.motors.config import MotorUnitConfig
 from runtime.motors.motor_state import MotorState, feedback_of
-from runtime.motors.ranges import ParamValueType
+from runtime.motors.ranges import CAN_TIMEOUT_TICKS_PER_S, ParamValueType
 
 log = logging.getLogger(__name__)
 
 FEEDBACK = int(p.CommType.FEEDBACK)
+#: How long set-up listens for stray frames after switching active reporting off, and how many.
+QUIET_S = 0.02
+STRAY_FRAMES = 64
 READ = int(p.CommType.READ_PARAM)
 
 
@@ -194,6 +197,70 @@ class MotorUnitRequests:
                 return
             if msg is None:
                 return
+
+    def _bring_up(self, motors: Sequence[MotorState], clear_faults: bool) -> None:
+        """The motors' bring-up, at start and on restart: stop (clearing faults if asked), run
+        mode 0, limits and canTimeout (written to every motor: they are the same), turns
+        seeded from mechPos, enable; each request awaits its replies."""
+        host, cfg = self._host, self.config
+        self._request_all(lambda m: p.stop(m.cfg.can_id, host, clear_fault=clear_faults),
+                          "stop and clear faults" if clear_faults else "stop", motors=motors)
+        self.write_param("run_mode", 0)
+        self.write_param("limit_torque", {m.cfg.name: m.cfg.torque_limit_nm for m in self._motors})
+        self.write_param("canTimeout", cfg.can_timeout_ms * CAN_TIMEOUT_TICKS_PER_S // 1000)
+        mech_pos = self.read_param("mechPos")
+        replies = self._request_all(lambda m: p.enable(m.cfg.can_id, host), "enable",
+                                    motors=motors)
+        bad = []
+        for m in motors:
+            fb = replies[m.cfg.can_id]
+            assert isinstance(fb, p.Feedback)
+            m.counter.reset()
+            position = m.counter.seed(fb.angle_rad, float(mech_pos[m.cfg.name]))
+            m.mode, m.faults = fb.mode, fb.faults
+            m.feedback = feedback_of(m, fb, position)
+            m.stale_ticks = 0
+            if fb.mode is not p.MotorMode.RUN or fb.faults:
+                bad.append(f"{m.cfg.name} (CAN id {m.cfg.can_id}): mode {fb.mode.name}, "
+                           f"faults {p.flag_names(fb.faults)}")
+            m.ledger.write_off()  # set-up is over: stray replies from here on answer nothing
+        if bad:
+            raise BusFault("motors did not enable: " + "; ".join(bad))
+
+    def _reporting_off(self) -> None:
+        """Active reporting (type 24) off: on old firmware its reports arrive as type 2 and
+        would look like replies. Whether the motor answers this is not documented, so nothing
+        is awaited; what arrives while the bus goes quiet is dropped."""
+        for m in self._motors:
+            try:
+                self.bus.send(frame_to_message(p.active_report(m.cfg.can_id, self._host,
+                                                               enabled=False)))
+            except (can.CanError, OSError) as e:
+                raise BusFault(f"cannot send active-report-off to {m.cfg.name}: {e}") from e
+        self._drain_quietly(STRAY_FRAMES, QUIET_S)
+
+    def _settle(self, wait_s: float) -> None:
+        """Read until no motor owes a reply, for `wait_s` at most (a silent one is not
+        waited for longer); what arrives is only counted."""
+        deadline = time.perf_counter() + wait_s
+        motors, by_id, host = self._motors, self._by_id, self._host
+        while any(m.ledger.owed for m in motors):
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0.0:
+                return
+            try:
+                msg = self.bus.recv(0.0 if self._at_once else remaining)
+            except (can.CanError, OSError):
+                return
+            if msg is None:
+                if self._at_once:
+                    return
+                continue
+            aid = msg.arbitration_id
+            m = by_id.get((aid >> 8) & 0xFF) if (aid & 0xFF) == host else None
+            ctype = (aid >> 24) & 0x1F
+            if m is not None and ctype in (FEEDBACK, READ):
+                m.ledger.answer(ctype)
 
     def _sender(self, msg: can.Message, tick: int, events: list[ev.Event]) -> MotorState | None:
         """The motor that sent a frame to this host; drops (and counts) malformed frames and
