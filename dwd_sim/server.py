@@ -28,6 +28,7 @@ import heapq
 import itertools
 import json
 import logging
+import math
 import os
 import socket
 import sys
@@ -44,7 +45,8 @@ from runtime.motors.bus_time import BITRATE, frame_bits
 
 log = logging.getLogger("dwd_sim.server")
 ACCEPT_TIMEOUT_S = 60.0
-HOST_GONE_WAIT_S = 3.0  # how long the motors get to time out alone after the host died
+HOST_GONE_WAIT_S = 3.0
+WARN_EVERY_S = 10.0  # how long the motors get to time out alone after the host died
 
 
 def say(line: str) -> None:
@@ -213,19 +215,23 @@ class SimServer:
         """The real-time clock: one `tick_s` advance per `tick_s` of wall-clock time."""
         tick_s = self.unit.tick_s
         next_s = time.monotonic() + tick_s
-        dropped_s = 0.0
+        dropped_s, said_s = 0.0, -math.inf
         while not self._stop.is_set():
             delay = next_s - time.monotonic()
             if delay > 0.0 and self._stop.wait(delay):
                 break
             self.unit.advance(tick_s)
             next_s += tick_s
-            behind = time.monotonic() - next_s
+            now = time.monotonic()
+            behind = now - next_s
             if behind > 0.1:
                 dropped_s += behind
-                say(f"the real-time clock fell {behind:.3f} s behind the wall clock "
-                    f"({dropped_s:.3f} s dropped so far); simulated time now lags")
-                next_s = time.monotonic() + tick_s
+                if now - said_s > WARN_EVERY_S:  # one line, then one every WARN_EVERY_S
+                    said_s = now
+                    say(f"the plant runs slower than the wall clock (a loaded machine?): "
+                        f"{dropped_s:.1f} s of wall-clock time dropped so far; simulated time "
+                        "lags")
+                next_s = now + tick_s
 
     def _serve_hands(self, sock: socket.socket) -> None:
         while True:

@@ -288,3 +288,13 @@ def test_malformed_replies_raise(frame: p.Frame) -> None:
 def test_malformed_requests_raise(frame: p.Frame) -> None:
     with pytest.raises(p.MalformedFrame):
         p.decode_request(frame, RS00)
+
+
+@given(v=st.floats(allow_nan=False), kd=st.floats(allow_nan=False),
+       t=st.floats(allow_nan=False), model=st.sampled_from(sorted(MODEL_RANGES)))
+def test_the_tick_encoder_is_operation_control_bit_for_bit(v, kd, t, model):
+    from runtime.motors.tick_codec import CommandEncoder
+
+    r = ranges_for(model)
+    frame = p.operation_control(7, r, velocity_rad_s=v, kd=kd, torque_nm=t)
+    assert CommandEncoder(7, r).encode(v, kd, t) == (frame.arbitration_id, frame.data)

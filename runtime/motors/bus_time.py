@@ -21,7 +21,8 @@ BITRATE = 1_000_000
 _UNSTUFFED_TAIL_BITS = 1 + 2 + 7 + 3  # CRC delimiter, ACK slot + delimiter, EOF, intermission
 
 
-def _crc15(bits: list[int]) -> int:
+def crc15(bits: list[int]) -> int:
+    """CAN's CRC-15 (x^15 + x^14 + x^10 + x^8 + x^7 + x^4 + x^3 + 1) of a bit string."""
     crc = 0
     for b in bits:
         nxt = b ^ ((crc >> 14) & 1)
@@ -35,23 +36,31 @@ def _bits(value: int, width: int) -> list[int]:
     return [(value >> (width - 1 - k)) & 1 for k in range(width)]
 
 
-def frame_bits(arbitration_id: int, data: bytes) -> int:
-    """Bits an extended data frame holds the bus for, stuffing included (exact, not a bound)."""
+def frame_head(arbitration_id: int, data: bytes) -> list[int]:
+    """The stuffed part of an extended data frame, SOF through CRC, before stuffing."""
     base, ext = (arbitration_id >> 18) & 0x7FF, arbitration_id & 0x3FFFF
     head = [0, *_bits(base, 11), 1, 1, *_bits(ext, 18), 0, 0, 0, *_bits(len(data), 4)]
     for byte in data:
         head += _bits(byte, 8)
-    stuffed = head + _bits(_crc15(head), 15)
-    stuff, run, last = 0, 0, -1
-    for b in stuffed:
-        if b == last:
-            run += 1
-        else:
-            last, run = b, 1
-        if run == 5:  # a complement bit goes in, and starts a run of its own
-            stuff += 1
+    return head + _bits(crc15(head), 15)
+
+
+def stuff(bits: list[int]) -> list[int]:
+    """A complement bit after every five equal bits (it starts the next run itself)."""
+    out, run, last = [], 0, -1
+    for b in bits:
+        out.append(b)
+        run = run + 1 if b == last else 1
+        last = b
+        if run == 5:
+            out.append(1 - b)
             last, run = 1 - b, 1
-    return len(stuffed) + stuff + _UNSTUFFED_TAIL_BITS
+    return out
+
+
+def frame_bits(arbitration_id: int, data: bytes) -> int:
+    """Bits an extended data frame holds the bus for, stuffing included (exact, not a bound)."""
+    return len(stuff(frame_head(arbitration_id, data))) + _UNSTUFFED_TAIL_BITS
 
 
 def worst_frame_bits(n_data: int = 8) -> int:

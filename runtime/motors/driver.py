@@ -235,11 +235,12 @@ class MotorUnitDriver(MotorUnitRequests):
             limit = m.cfg.torque_limit_nm
             torque = -limit if c.torque_nm < -limit else limit if c.torque_nm > limit else (
                 c.torque_nm)
-            frame = p.operation_control(m.cfg.can_id, m.cfg.ranges, velocity_rad_s=c.velocity_rad_s,
-                                        kd=c.kd_nm_s_rad, torque_nm=torque)
+            msg = m.message
+            msg.arbitration_id, msg.data = m.encoder.encode(c.velocity_rad_s, c.kd_nm_s_rad,
+                                                            torque)
             m.replied = m.late_data = False
             try:
-                send(frame_to_message(frame))
+                send(msg)
             except (can.CanError, OSError) as e:
                 self.stats.send_failures += 1
                 events.append(ev.SendFailed(m.cfg.name, m.cfg.can_id, str(e)))

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import can
+
 from runtime.errors import ConfigError
 from runtime.motors import events as ev
 from runtime.motors import protocol as p
 from runtime.motors.config import MotorConfig
 from runtime.motors.ledger import ReplyLedger
 from runtime.motors.ranges import Param, params_for
+from runtime.motors.tick_codec import CommandEncoder
 from runtime.motors.turns import TurnCounter
 
 
@@ -28,9 +31,14 @@ class MotorState:
     late_data: bool = False  # a late reply came this tick: its values, one tick old, are kept
     stale_ticks: int = 0
     params: dict[str, Param] = field(default_factory=dict)  # this model's parameter table
+    encoder: CommandEncoder = field(init=False)  # the tick's type-1 frames, precompiled
+    message: can.Message = field(init=False)  # the tick's command, reused (sends copy it)
 
     def __post_init__(self) -> None:
         self.params = params_for(self.cfg.model)
+        self.encoder = CommandEncoder(self.cfg.can_id, self.cfg.ranges)
+        self.message = can.Message(arbitration_id=0, data=bytes(8), is_extended_id=True,
+                                   check=False)
 
     def param(self, name: str) -> Param:
         try:

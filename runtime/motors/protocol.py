@@ -405,3 +405,4 @@ def decode_reply(frame: FrameLike, ranges: ModelRanges) -> Reply:
         fault_word, warning_word = _WORDS.unpack(data)
         return FaultReport(motor, host, FaultWord(fault_word), warning_word)
     raise MalformedFrame(f"no reply of communication type {ctype}")
+
