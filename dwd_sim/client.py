@@ -211,19 +211,61 @@ class SimClientBus(can.BusABC):
 
 
 class RemoteWorld:
-    """`dwd_sim.world.SimWorld`'s methods, each a call to the simulated robot's process."""
+    """`dwd_sim.world.SimWorld`'s methods, each a call to the simulated robot's process.
+
+    Real time: the truth is read off the caller's thread. A reader thread fetches it every
+    `TRUTH_PERIOD_S` once it is first asked for, and `truth()` returns the latest (its
+    `time_s` says which instant), so the loop never waits for the plant's lock or the
+    socket; after a hand changed the world, the next `truth()` reads afresh. Lock-step: each
+    `truth()` is a call, of this very instant.
+    """
 
     CALLS = frozenset({"attached", "attach", "detach", "place_objects", "object_width",
-                       "truth", "points", "pull", "load_joint", "release", "slip_wire",
-                       "break_wire", "repair_wire"})
+                       "points", "pull", "load_joint", "release", "slip_wire", "break_wire",
+                       "repair_wire"})
+    TRUTH_PERIOD_S = 0.01
 
     def __init__(self, bus: SimClientBus) -> None:
         self._bus = bus
+        self._latest: Any = None
+        self._changes = 0  # hands that changed the world: a truth read before one is stale
+        self._reader: threading.Thread | None = None
 
     def __getattr__(self, name: str) -> Any:
         if name not in self.CALLS:
             raise AttributeError(name)
-        return lambda *args: self._bus._call("world", name, *args)
+
+        def call(*args: Any) -> Any:
+            self._changes += 1
+            self._latest = None
+            return self._bus._call("world", name, *args)
+        return call
+
+    def truth(self) -> Any:
+        """The simulator's ground truth (`dwd_sim.truth_types.Truth`)."""
+        bus = self._bus
+        if bus.answers_at_once:
+            return bus._call("world", "truth")
+        if self._reader is None:
+            self._reader = threading.Thread(target=self._read, name="dwd-sim-truth",
+                                            daemon=True)
+            self._reader.start()
+        latest = self._latest
+        if latest is None:
+            latest = self._latest = bus._call("world", "truth")
+        return latest
+
+    def _read(self) -> None:
+        bus = self._bus
+        while not bus._is_shutdown and bus.gone is None:
+            changes = self._changes
+            try:
+                truth = bus._call("world", "truth")
+            except Exception:  # the robot went away or the bus closed: the loop will say so
+                return
+            if changes == self._changes:
+                self._latest = truth
+            time.sleep(self.TRUTH_PERIOD_S)
 
 
 class RemoteUnit:
