@@ -72,7 +72,7 @@ class SimClientBus(can.BusABC):
         self.answers_at_once = self.clock == "lockstep"
         self.adapter_faults = AdapterFaults()
         self._injected: deque[can.Message] = deque()
-        self._rx: deque[tuple[int, bytes]] = deque()
+        self._rx: deque[tuple[float, int, bytes]] = deque()  # (due, id, data), in bus order
         self._tx = bytearray(w.MAX_MESSAGE)
         self._tx[0] = w.FRAMES
         self._tx_n = 0
@@ -134,7 +134,7 @@ class SimClientBus(can.BusABC):
             self._flush()
         data = msg.data
         w.FRAME.pack_into(self._tx, 1 + self._tx_n * w.FRAME.size, msg.arbitration_id,
-                          len(data), bytes(data))
+                          len(data), bytes(data), time.monotonic())  # when it was sent
         self._tx_n += 1
 
     def _flush(self) -> None:
@@ -162,32 +162,49 @@ class SimClientBus(can.BusABC):
         self._rx.extend(w.unpack_frames(self._rx_buf, n))
         return True
 
-    def _message(self, frame: tuple[int, bytes]) -> can.Message:
-        return can.Message(timestamp=time.time(), arbitration_id=frame[0], data=frame[1],
+    def _message(self, frame: tuple[float, int, bytes]) -> can.Message:
+        return can.Message(timestamp=time.time(), arbitration_id=frame[1], data=frame[2],
                            is_extended_id=True, channel=self.channel_name, check=False)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """The next frame through the simulated bus, filtered here (python-can's recv(0)
+        would stop at the first frame filtered out). Real time: each frame is handed out
+        once its last bit is through (its `due`); lock-step: what is due, at once."""
         error, self.adapter_faults.recv_error = self.adapter_faults.recv_error, None
         if error is not None:
             raise can.CanOperationError(error)
         if self._injected:
-            return self._injected.popleft(), False
+            return self._injected.popleft(), True
         if self._dead is not None:
             raise can.CanOperationError(self._dead)
         if self._tx_n:
             self._flush()
-        if not self._rx and not self.answers_at_once:
-            deadline = None if timeout is None else time.perf_counter() + timeout
-            # drain whatever has arrived; wait for the first message only if nothing has
-            self._read(None if deadline is None else deadline - time.perf_counter())
-            while self._read(0.0):
-                pass
         rx = self._rx
-        while rx:  # filtered here: python-can's recv(0) would stop at the first miss
-            msg = self._message(rx.popleft())
-            if self._matches_filters(msg):
-                return msg, True
-        return None, True
+        if self.answers_at_once:
+            while rx:
+                msg = self._message(rx.popleft())
+                if self._matches_filters(msg):
+                    return msg, True
+            return None, True
+        clock = time.monotonic
+        deadline = None if timeout is None else clock() + timeout
+        while True:
+            now = clock()
+            while self._read(0.0):  # take in whatever has come
+                pass
+            while rx and rx[0][0] <= now:
+                msg = self._message(rx.popleft())
+                if self._matches_filters(msg):
+                    return msg, True
+            wait = None if deadline is None else deadline - now
+            if rx:
+                wait = rx[0][0] - now if wait is None else min(wait, rx[0][0] - now)
+            if wait is not None and wait <= 0.0:
+                return None, True
+            if not self._read(wait):  # nothing more came in time: the next due, or the end
+                if not rx or (deadline is not None and clock() >= deadline):
+                    return None, True
+                time.sleep(max(0.0, min(rx[0][0], deadline or rx[0][0]) - clock()))
 
     def inject(self, msg: can.Message) -> None:
         """Deliver `msg` to the host before any other frame (an adapter's error frame)."""

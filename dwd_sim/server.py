@@ -12,10 +12,12 @@ advances the plant every `tick_s` of wall-clock time on a clock thread.
 
 The bus takes its time (real time): each frame holds the simulated bus for its
 bits with stuffing at `--bitrate` (`runtime.motors.bus_time`), one frame after
-another; a tick's commands go first (type 1 outranks type 2 in arbitration), so
-the replies follow them. A frame already on the bus is never pre-empted. In
-lock-step, simulated time moves with the ticks only: `--rate` is checked
-against the bus's capacity before a session starts instead.
+another from when the host sent it; a tick's commands go first (type 1
+outranks type 2 in arbitration), so the replies follow them. A frame already
+on the bus is never pre-empted. Each reply goes to the host stamped with when
+its last bit is through, and the host's end hands it out then. In lock-step,
+simulated time moves with the ticks only: `--rate` is checked against the
+bus's capacity before a session starts instead.
 
 The host dying (its connection closing without a goodbye) is what the robot
 sees when the host computer crashes: no more commands. The motors' canTimeout
@@ -24,6 +26,7 @@ then drops them to reset mode by themselves; the server reports when, and exits.
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import itertools
 import json
@@ -69,6 +72,8 @@ class SimServer:
         self._seq = itertools.count()
         self._base_s: float | None = None  # real time: when the command being handled arrived
         self._bus_free_s = 0.0
+        self._outbox: list[tuple[float, int, bytes]] = []  # real time: made, not yet sent
+        self._bus_sock: socket.socket | None = None
         self.bus_busy_s = 0.0  # simulated bus time carried so far
         self._stop = threading.Event()
         self._quit = False
@@ -102,16 +107,23 @@ class SimServer:
                 return
             base = time.monotonic() if self._base_s is None else self._base_s
             due = self._slot(base + delay_s, frame.arbitration_id, frame.data)
-            heapq.heappush(self._queue, (due, next(self._seq), frame))
-            self._cond.notify()
+            self._outbox.append((due, frame.arbitration_id, frame.data))
 
-    def _due_lockstep(self) -> list[tuple[int, bytes]]:
-        out = [(f.arbitration_id, f.data) for f in self._ready]
+    def _send_outbox(self) -> None:
+        """Real time: what the motors just sent, each frame stamped with when it is through."""
+        with self._cond:
+            out, self._outbox = self._outbox, []
+        if out and self._bus_sock is not None:
+            with contextlib.suppress(OSError):  # the host has gone: the bus loop sees it
+                self._bus_sock.send(w.pack_frames(out))
+
+    def _due_lockstep(self) -> list[tuple[float, int, bytes]]:
+        out = [(0.0, f.arbitration_id, f.data) for f in self._ready]
         self._ready.clear()
         q, now = self._queue, self.unit.time_s
         while q and q[0][0] <= now:
             f = heapq.heappop(q)[2]
-            out.append((f.arbitration_id, f.data))
+            out.append((0.0, f.arbitration_id, f.data))
         return out
 
     # ------------------------------------------------------------------ serving
@@ -125,12 +137,11 @@ class SimServer:
         if conns is None:
             return 1
         bus, hands = conns
+        self._bus_sock = bus
         threading.Thread(target=self._serve_hands, args=(hands,), name="hands",
                          daemon=True).start()
         if not self.lockstep:
             threading.Thread(target=self._pace, name="clock", daemon=True).start()
-            threading.Thread(target=self._deliver, args=(bus,), name="deliver",
-                             daemon=True).start()
         try:
             self._serve_bus(bus)
         finally:
@@ -174,7 +185,7 @@ class SimServer:
             frames = w.unpack_frames(buf, n)
             if self.lockstep:
                 with unit.lock:
-                    for arb, data in frames:
+                    for _, arb, data in frames:
                         unit.receive(p.Frame(arb, data))
                     with self._cond:
                         out = self._due_lockstep()
@@ -185,31 +196,15 @@ class SimServer:
                 continue
             with unit.lock:  # real time: every command after the one before it on the bus
                 with self._cond:
-                    ends = [self._slot(self._last_frame_s, arb, data) for arb, data in frames]
-                for (arb, data), end in zip(frames, ends, strict=True):
+                    # a frame is on the bus from when the host sent it, however late this
+                    # process got to it (the same monotonic clock: one machine)
+                    ends = [self._slot(sent or self._last_frame_s, arb, data)
+                            for sent, arb, data in frames]
+                for (_, arb, data), end in zip(frames, ends, strict=True):
                     self._base_s = end
                     unit.receive(p.Frame(arb, data))
                 self._base_s = None
-
-    def _deliver(self, sock: socket.socket) -> None:
-        """Real time: send the host each frame once its last bit is through."""
-        q = self._queue
-        while not self._stop.is_set():
-            with self._cond:
-                now = time.monotonic()
-                while not q or q[0][0] > now:
-                    self._cond.wait(None if not q else q[0][0] - now)
-                    if self._stop.is_set():
-                        return
-                    now = time.monotonic()
-                out = []
-                while q and q[0][0] <= now:
-                    f = heapq.heappop(q)[2]
-                    out.append((f.arbitration_id, f.data))
-            try:
-                sock.send(w.pack_frames(out))
-            except OSError:
-                return
+            self._send_outbox()
 
     def _pace(self) -> None:
         """The real-time clock: one `tick_s` advance per `tick_s` of wall-clock time."""
@@ -221,6 +216,7 @@ class SimServer:
             if delay > 0.0 and self._stop.wait(delay):
                 break
             self.unit.advance(tick_s)
+            self._send_outbox()
             next_s += tick_s
             now = time.monotonic()
             behind = now - next_s
@@ -248,6 +244,8 @@ class SimServer:
                 w.answer(sock, False, exc)
             else:
                 w.answer(sock, True, value)
+            if not self.lockstep:
+                self._send_outbox()  # a hand may have made a motor send (a power cycle)
 
     def _call(self, target: str, name: str, args: tuple) -> Any:
         if target == "world" and self.world is not None and not name.startswith("_"):
@@ -299,6 +297,7 @@ class SimServer:
             if not self.lockstep:
                 time.sleep(unit.tick_s)
             unit.advance(unit.tick_s)
+            self._outbox.clear()  # nobody listens any more
             waited += unit.tick_s
 
 

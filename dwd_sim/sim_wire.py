@@ -6,8 +6,11 @@ end of file), two connections to it, each announced by its first byte:
 - the bus (`ROLE_BUS`): frames only, packed with one precompiled struct. The
   host sends `FRAMES` + every frame of its tick in one message; the simulated
   robot answers with `FRAMES` messages of what the motors send. In lock-step
-  exactly one answer per message (possibly empty: what is due now); in real
-  time whenever the simulated bus delivers.
+  exactly one answer per message (possibly empty: what is due now). In real
+  time each frame carries when its last bit is through on the simulated bus
+  (`time.monotonic()`, one clock for both processes on one machine): the robot
+  sends a tick's replies together as soon as they are made, and the host's end
+  hands each one out at that time, so no process wakes once per frame.
 - the hands (`ROLE_HANDS`): the operator's hands in the world, the truth, and
   the fault hooks, as pickled `(target, name, args)` calls answered by
   `(True, value)` or `(False, exception)`, one at a time. A separate connection,
@@ -25,8 +28,9 @@ from typing import Any
 ROLE_BUS = b"B"
 ROLE_HANDS = b"H"
 FRAMES = 0x46  # b"F"
-#: arbitration id (29 bits, extended), length, eight data bytes
-FRAME = struct.Struct("<IB8s")
+#: arbitration id (29 bits, extended), length, eight data bytes, when it is through (s,
+#: monotonic; 0: at once)
+FRAME = struct.Struct("<IB8sd")
 MAX_FRAMES = 256  # per message
 MAX_MESSAGE = 1 + FRAME.size * MAX_FRAMES
 MAX_CALL = 1 << 22  # a pickled truth with every module attached is ~10 kB
@@ -36,23 +40,22 @@ class PeerGone(ConnectionError):
     """The other end of the socket closed or died."""
 
 
-def pack_frames(frames: list[tuple[int, bytes]]) -> bytes:
+def pack_frames(frames: list[tuple[float, int, bytes]]) -> bytes:
+    """A `FRAMES` message of (due, arbitration id, data) frames."""
     out = bytearray(1 + FRAME.size * len(frames))
     out[0] = FRAMES
     pack_into, size = FRAME.pack_into, FRAME.size
-    for k, (arb, data) in enumerate(frames):
-        pack_into(out, 1 + k * size, arb, len(data), data)
+    for k, (due, arb, data) in enumerate(frames):
+        pack_into(out, 1 + k * size, arb, len(data), data, due)
     return bytes(out)
 
 
-def unpack_frames(buf: bytes | memoryview, n_bytes: int) -> list[tuple[int, bytes]]:
-    """(arbitration id, data) of every frame in a `FRAMES` message of `n_bytes`."""
+def unpack_frames(buf: bytes | memoryview, n_bytes: int) -> list[tuple[float, int, bytes]]:
+    """(due, arbitration id, data) of every frame in a `FRAMES` message of `n_bytes`."""
     if n_bytes < 1 or buf[0] != FRAMES or (n_bytes - 1) % FRAME.size:
         raise ValueError(f"not a frames message ({n_bytes} bytes)")
-    out = []
-    for arb, dlc, data in FRAME.iter_unpack(bytes(buf[1:n_bytes])):
-        out.append((arb, data[:dlc]))
-    return out
+    return [(due, arb, data[:dlc])
+            for arb, dlc, data, due in FRAME.iter_unpack(bytes(buf[1:n_bytes]))]
 
 
 def call(sock: socket.socket, target: str, name: str, *args: Any) -> Any:
