@@ -57,6 +57,11 @@ def run_lines(session: Session, path: Path, lines: list[tuple[int, str]],
     return True
 
 
+def _said(failure: BaseException) -> str:
+    """An operator's error (the robot's side died) as its line; a bug as its repr."""
+    return str(failure) if isinstance(failure, DwdError) else repr(failure)
+
+
 def run_script(opts: RunOptions, path: Path, sinks: list[NoteSink] | None = None) -> int:
     lines = read_script(path)
     try:
@@ -79,15 +84,16 @@ def _run(opts: RunOptions, path: Path, lines: list[tuple[int, str]],
             try:
                 run_lines(session, path, lines, echo=lambda s: print(s, flush=True))
             except ScriptFailed as exc:
-                print(exc, file=sys.stderr)
                 session.close(reason="script failed")
                 if session.failure is not None:  # the line failed because the loop had died
-                    print(f"dwd run: the control loop failed: {session.failure!r}",
+                    print(f"dwd run: the control loop failed: {_said(session.failure)}",
                           file=sys.stderr)
                     return 1
+                print(exc, file=sys.stderr)
                 return 2
             if session.failure is not None:
-                print(f"dwd run: the control loop failed: {session.failure}", file=sys.stderr)
+                print(f"dwd run: the control loop failed: {_said(session.failure)}",
+                      file=sys.stderr)
                 return 1
     except ScriptFailed as exc:
         print(exc, file=sys.stderr)

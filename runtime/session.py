@@ -88,8 +88,8 @@ class Session:
                 self.loop.pace()
         except BaseException as exc:  # the loop died: make the robot safe, tell the operator
             self.failure = exc
-            if isinstance(exc, DwdError):  # the operator's one line (the robot's side died)
-                log.error("control loop stopped: %s", exc)
+            if isinstance(exc, DwdError):  # the operator's: the FREE notes and the CLI say it
+                log.info("control loop stopped: %s", exc)
             else:
                 log.exception("control loop stopped")
             self._emergency(f"control loop stopped: {exc}")
@@ -151,7 +151,10 @@ class Session:
             self.loop.tick()
         except Exception as exc:
             self.failure = exc
-            log.error("control loop stopped: %r", exc)
+            if isinstance(exc, DwdError):
+                log.info("control loop stopped: %s", exc)
+            else:
+                log.error("control loop stopped: %r", exc)
             self._emergency(f"control loop stopped: {exc!r}")
             raise
 

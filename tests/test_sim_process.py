@@ -160,3 +160,36 @@ def test_a_named_python_can_interface_opens_through_the_robot_path():
         assert not getattr(bus, "answers_at_once", False)
         with pytest.raises(BusFault, match="no reply to stop"):
             MotorUnitDriver(bus, unit, setup_timeout_s=0.01, setup_attempts=1).start()
+
+
+def test_dwd_run_says_in_one_line_that_the_simulated_robot_died(tmp_path):
+    """The operator's process frees every module and exits 1 with one line naming it."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    path = tmp_path / "long.dwd"
+    path.write_text(f"attach {ARMS[0]}\nwait 600\n")
+    log = tmp_path / "bus.log"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "runtime", "run", "--bus", "sim-realtime", "--generated",
+         str(GENERATED), "--script", str(path), "--no-record", "--can-log", str(log)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (log.is_file() and log.stat().st_size > 20_000):
+        time.sleep(0.2)
+    from pathlib import Path
+
+    children = []
+    for task in Path(f"/proc/{proc.pid}/task").iterdir():
+        children += (task / "children").read_text().split()
+    sims = [int(c) for c in children if b"dwd_sim" in Path(f"/proc/{c}/cmdline").read_bytes()]
+    assert len(sims) == 1
+    os.kill(sims[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    assert "Traceback" not in err
+    said = [line for line in err.splitlines() if "is gone" in line]
+    assert said and all("killed by signal 9" in line for line in said)
+    assert len(said) <= 2, err  # the loop's note and dwd run's own line, nothing per frame
