@@ -4,8 +4,12 @@
   with fault hooks in `SimMotor.faults` (stop_replying, reply_delay_s,
   set_fault_bit, overheat, corrupt_next).
 - `can_interface.SimUnit`: the motors of one unit, one plant and the simulated
-  clock; `can_interface.SimBus`: the `dwd-sim` python-can interface around it
-  (lock-step or real-time clock), registered under the `can.interface` entry point.
+  clock; `can_interface.SimBus`: a python-can interface around it in the caller's
+  process (lock-step or real-time clock), registered as `dwd-sim-inproc`.
+- `server.SimServer` (`dwd sim serve`): the unit and its plant in their own process, on
+  an AF_UNIX socket; `client.SimClientBus` is the `dwd-sim` interface the host opens on
+  it (`open_bus("sim")` starts the server as a child); `can_interface.SimBus` is the unit
+  in the caller's process (`dwd-sim-inproc`, `open_bus("sim-inproc")`) for tests.
 - `threaded.ThreadedFirmware`: the same unit serving python-can's `virtual`
   bus from its own thread, to test the driver against a concurrent peer.
 

@@ -1,4 +1,6 @@
-"""The `dwd-sim` python-can interface: a simulated motor-unit on the far end of a bus.
+"""The simulated motor-unit, and the `dwd-sim-inproc` python-can interface that runs it in
+the caller's process (`dwd sim serve` runs the same `SimUnit` in a process of its own,
+behind the `dwd-sim` interface: `dwd_sim.server`, `dwd_sim.client`).
 
 `can.Bus(interface="dwd-sim-inproc", channel="motor_unit", clock="lockstep", seed=0,
 tick_s=0.002, motor_ids=(1, 2, 3, 4), host_id=253)` opens a `SimBus`; the

@@ -157,8 +157,9 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("rest", nargs=argparse.REMAINDER)
     d.set_defaults(func=cmd_demo)
     s = sub.add_parser("sim", help="the simulator: characterise (measure its physics as on a "
-                                   "test bench)")
-    s.add_argument("what", choices=("characterise",))
+                                   "test bench), serve (the simulated robot in its own process, "
+                                   "as --bus sim starts it)")
+    s.add_argument("what", choices=("characterise", "serve"))
     s.add_argument("rest", nargs=argparse.REMAINDER, help="options (--json, --sim-config FILE)")
     s.set_defaults(func=cmd_sim)
     from runtime import replay, viewer

@@ -9,7 +9,9 @@ Layers, each usable alone:
   control tick, on `requests` (set-up, parameter reads and writes); `events`: the
   commands, feedback and events a tick uses; `ledger`: which request a reply answers;
   `bus_errors`: error frames as events, the receive filter; `motor_state`: per motor.
-- `bus`: `open_bus("sim" | "sim-realtime" | "virtual:CH" | "socketcan:can0", can_log)`.
+- `bus`: `open_bus("sim" | "sim-realtime" | "sim-inproc" | "virtual:CH" | "socketcan:can0",
+  can_log)`; `sim_process`: `dwd sim serve` as the child behind "sim"; `bus_time`: a
+  frame's bits with stuffing and the rate one bus carries; `tick_codec`: the tick's frames.
 
 The driver works in raw motor coordinates; each motor's `sign` rides along in
 the config for the control step to apply.
