@@ -193,3 +193,20 @@ def test_dwd_run_says_in_one_line_that_the_simulated_robot_died(tmp_path):
     said = [line for line in err.splitlines() if "is gone" in line]
     assert said and all("killed by signal 9" in line for line in said)
     assert len(said) <= 2, err  # the loop's note and dwd run's own line, nothing per frame
+
+
+def test_the_fault_hooks_reach_the_motors_in_the_other_process():
+    from runtime.motors.events import MissingReply
+
+    unit = _unit()
+    first = unit.motors[0]
+    with open_bus("sim", **_sim(unit)) as bus, MotorUnitDriver(bus, unit) as driver:
+        bus.unit.motors[first.can_id].faults.stop_replying = True
+        r = driver.tick_torques([0.0] * len(unit.motors))
+        assert [e.name for e in r.events if isinstance(e, MissingReply)] == [first.name]
+        bus.unit.motors[first.can_id].faults.stop_replying = False
+        assert bus.unit.motors[first.can_id].mode is p.MotorMode.RUN
+        bus.unit.power_cycle([first.can_id])
+        assert bus.unit.motors[first.can_id].mode is p.MotorMode.RESET
+        with pytest.raises(AttributeError):
+            bus.unit.motors[first.can_id].faults.no_such_hook = 1
