@@ -85,6 +85,9 @@ def options_from(args: argparse.Namespace) -> RunOptions:
         raise ConfigError(f"--sim-config is for the simulator; --bus {args.bus} is hardware")
     if args.sim_config is not None and not args.sim_config.is_file():
         raise ConfigError(f"--sim-config {args.sim_config}: no such file")
+    unit = Catalog(args.generated).motor_unit().unit
+    assert unit is not None
+    check_bus_rate(args.rate, unit)  # the operator's rate (a lock-step study may go beyond)
     record = None if args.no_record else (args.record or timestamped_path("logs"))
     return RunOptions(args.bus, float(args.rate), args.can_log, args.sim_config,
                       args.generated, args.seed, record)
@@ -103,7 +106,6 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
     unit_module = catalog.motor_unit()
     unit = unit_module.unit
     assert unit is not None
-    check_bus_rate(opts.rate_hz, unit)
     period = 1.0 / opts.rate_hz
     sim = opts.bus in SIM_BUSES + INPROC_BUSES
     extra = {}

@@ -142,13 +142,22 @@ def test_the_stop_awaits_each_reply_before_the_next_frame(tmp_path):
 
 
 def test_a_rate_the_bus_cannot_carry_is_refused_with_the_figure():
+    import subprocess
+    import sys
+
     from runtime.run import check_bus_rate
+    from tests.conftest import ROOT
 
     unit = _unit()
     check_bus_rate(800.0, unit)
     with pytest.raises(Exception, match=r"carries at most \d+ ticks a second") as info:
         check_bus_rate(1000.0, unit)
     assert f"{len(unit.motors)} motors" in str(info.value)
+    proc = subprocess.run([sys.executable, "-m", "runtime", "run", "--rate", "1000",
+                           "--generated", str(GENERATED), "--no-record"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "carries at most" in proc.stderr
 
 
 def test_a_named_python_can_interface_opens_through_the_robot_path():
