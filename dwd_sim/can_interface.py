@@ -126,7 +126,8 @@ class SimUnit:
         self.lockstep = lockstep
         self.time_s = 0.0
         self.ticks = 0
-        self.lock = threading.RLock()
+        self.lock = threading.RLock()  # the firmware: motors, their frames, the clock
+        self.plant_lock = threading.RLock()  # the plant (taken inside `lock`, never around it)
         self._emit = emit or (lambda delay_s, frame: None)
         self._ordered = tuple(self.motors[c] for c in self.motor_ids)
         self._temperatures: Callable[[], np.ndarray] | None = getattr(
@@ -135,7 +136,7 @@ class SimUnit:
         self._thermal_read_s = 0.0
         self._peak = tuple(m.ranges.torque_nm for m in self._ordered)
         self._no_load = (NO_LOAD_SPEED_RAD_S,) * len(self._ordered)
-        self._observe()
+        self._observe(self._read(0.0))
         for m in self._ordered:
             m.power_up()
 
@@ -172,9 +173,18 @@ class SimUnit:
         return any_enabled or all(m.commanded for m in self._ordered)
 
     def advance(self, dt_s: float) -> None:
-        """Let `dt_s` of simulated time pass (the real-time clock calls this every tick)."""
+        """Let `dt_s` of simulated time pass (the real-time clock calls this every tick).
+
+        The plant moves under `plant_lock` only, so the firmware (under `lock`) answers
+        frames meanwhile from the shaft's last reading, as a motor does while its load moves;
+        a hand rebuilding the plant (attach, detach) holds `plant_lock` alone, too.
+        """
         with self.lock:
-            self._advance(dt_s)
+            law = self._law()
+        with self.plant_lock:
+            reading = self._move(law, dt_s)
+        with self.lock:
+            self._moved(dt_s, reading)
 
     def run_for(self, duration_s: float) -> None:
         """Let time pass in whole ticks with no commands, e.g. to let canTimeout fire."""
@@ -182,27 +192,48 @@ class SimUnit:
             self.advance(self.tick_s)
 
     def _advance(self, dt_s: float) -> None:
+        """Lock-step: the same, with `lock` held throughout (called from `receive`)."""
+        law = self._law()
+        with self.plant_lock:
+            reading = self._move(law, dt_s)
+        self._moved(dt_s, reading)
+
+    def _law(self) -> MitLaw:
         t0, kp, kd, limit = zip(*(m.law_terms() for m in self._ordered), strict=True)
-        self.plant.apply_law(MitLaw(t0, kp, kd, limit, self._peak, self._no_load))
+        return MitLaw(t0, kp, kd, limit, self._peak, self._no_load)
+
+    def _move(self, law: MitLaw, dt_s: float) -> tuple:
+        self.plant.apply_law(law)
         self.plant.advance(dt_s)
+        return self._read(self.time_s + dt_s)
+
+    def _moved(self, dt_s: float, reading: tuple) -> None:
         self.time_s += dt_s
         self.ticks += 1
-        self._observe()
+        self._observe(reading)
         for m in self._ordered:
             m.commanded = False
             if not m.external_thermal:
                 m.output_torque_nm()  # the firmware's own heat model needs the torque
             self._send(m.step(dt_s, self.time_s))
 
-    def _observe(self) -> None:
+    def _read(self, time_s: float) -> tuple:
+        """What the motors sense of the plant now (call under `plant_lock`)."""
         angles, velocities = self.plant.motor_state()
-        for m, a, v in zip(self._ordered, angles.tolist(), velocities.tolist(), strict=True):
-            m.observe(a, v)
+        temperatures = None
         # the plant models heat: it overrides the firmware's (its time constant is minutes,
         # so reading it every THERMAL_READ_S of simulated time is plenty)
-        if self._temperatures is not None and self.time_s >= self._thermal_read_s:
-            self._thermal_read_s = self.time_s + THERMAL_READ_S
-            for m, t in zip(self._ordered, self._temperatures().tolist(), strict=True):
+        if self._temperatures is not None and time_s >= self._thermal_read_s:
+            self._thermal_read_s = time_s + THERMAL_READ_S
+            temperatures = self._temperatures().tolist()
+        return angles.tolist(), velocities.tolist(), temperatures
+
+    def _observe(self, reading: tuple) -> None:
+        angles, velocities, temperatures = reading
+        for m, a, v in zip(self._ordered, angles, velocities, strict=True):
+            m.observe(a, v)
+        if temperatures is not None:
+            for m, t in zip(self._ordered, temperatures, strict=True):
                 m.thermal_c = t
                 m.external_thermal = True
 

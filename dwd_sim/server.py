@@ -48,8 +48,20 @@ from runtime.motors.bus_time import BITRATE, frame_bits
 
 log = logging.getLogger("dwd_sim.server")
 ACCEPT_TIMEOUT_S = 60.0
-HOST_GONE_WAIT_S = 3.0
-WARN_EVERY_S = 10.0  # how long the motors get to time out alone after the host died
+HOST_GONE_WAIT_S = 3.0  # how long the motors get to time out alone after the host died
+WARN_EVERY_S = 10.0  # the plant's lag behind the wall clock: said at most this often
+PRIORITY_NICE = -10  # real time: ahead of ordinary processes (root or CAP_SYS_NICE)
+
+
+def _answer_first() -> None:
+    """Real time: the motors answer within microseconds on the robot, whatever else the
+    computer does; ask the scheduler to run this process before ordinary ones (the host's
+    loop too is a real-time task on the robot: docs/robot.md). Without the right to, it runs
+    at ordinary priority, and says so once."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, PRIORITY_NICE)
+    except OSError as e:
+        say(f"runs at ordinary priority ({e}); replies may come late on a busy machine")
 
 
 def say(line: str) -> None:
@@ -130,6 +142,8 @@ class SimServer:
 
     def serve(self) -> int:
         """Accept the host's two connections, serve until it says goodbye or goes away."""
+        if not self.lockstep:
+            _answer_first()
         print(json.dumps({"ready": self.path, "pid": os.getpid(), "clock": self.clock,
                           "world": self.world is not None, "tick_s": self.unit.tick_s,
                           "bitrate": self.bitrate}), flush=True)

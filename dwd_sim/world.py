@@ -6,8 +6,8 @@ same acts go through this one small interface, `bus.world`, which the CLI
 layer (never the control loop) calls. The runtime reaches it by duck typing on
 the bus object, so it never imports the simulator.
 
-Every method takes the unit's lock: in real time the simulator's clock
-thread advances the plant concurrently.
+Every method takes the unit's plant lock: in real time the simulator's clock
+thread advances the plant concurrently, while the firmware goes on answering.
 
 Fault hooks (the fault-injection suite's hands, `dwd_sim.plant_faults`):
 `pull` a link, `load_joint`, `release` every load; `slip_wire`, `break_wire`,
@@ -42,18 +42,18 @@ class SimWorld:
 
     def attached(self) -> tuple[str | None, str | None]:
         """(arm, end-effector) physically on the robot now."""
-        with self._unit.lock:
+        with self._unit.plant_lock:
             return self._plant.arm, self._plant.end_effector
 
     def attach(self, module: str) -> None:
         """Push a module on: an arm onto the motor-unit, an end-effector onto the arm."""
-        with self._unit.lock:
+        with self._unit.plant_lock:
             self._changes += 1
             self._plant.attach(module)
 
     def detach(self, module: str) -> None:
         """Take a module off by name (an arm only once its end-effector is off)."""
-        with self._unit.lock:
+        with self._unit.plant_lock:
             self._changes += 1
             arm, ee = self._plant.arm, self._plant.end_effector
             if module == ee:
@@ -69,7 +69,7 @@ class SimWorld:
 
     def place_objects(self) -> None:
         """Put the objects back where the attached gripper can grasp them."""
-        with self._unit.lock:
+        with self._unit.plant_lock:
             self._changes += 1
             self._plant.place_objects()
 
@@ -91,7 +91,7 @@ class SimWorld:
         do not change it).
         """
         started = time.thread_time()
-        with self._unit.lock:
+        with self._unit.plant_lock:
             plant = self._plant
             key = (id(plant), float(plant.data.time), self._changes)
             if self._truth is None or self._truth[0] != key:
@@ -104,7 +104,7 @@ class SimWorld:
         """True 3×n positions of the module's generated `points` (`params.point_names`), in
         the module's frame: what a viewer draws beside the estimate (dearer: ~30 Hz)."""
         started = time.thread_time()
-        with self._unit.lock:
+        with self._unit.plant_lock:
             points = self._plant.points(module)
         self.cpu_s += time.thread_time() - started
         return points
@@ -114,36 +114,36 @@ class SimWorld:
     def pull(self, module: str, link: str, force_n: Sequence[float],
              torque_nm: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         """A hand pulls on a module's link (world frame, at its centre of mass) until released."""
-        with self._unit.lock:
+        with self._unit.plant_lock:
             self._changes += 1
             plant_faults.pull(self._plant, module, link, force_n, torque_nm)
 
     def load_joint(self, module: str, joint: str, value: float) -> None:
         """A generalised force on a module's joint (N m or N) until released."""
-        with self._unit.lock:
+        with self._unit.plant_lock:
             self._changes += 1
             plant_faults.load_joint(self._plant, module, joint, value)
 
     def release(self) -> None:
         """Take every load off."""
-        with self._unit.lock:
+        with self._unit.plant_lock:
             self._changes += 1
             self._plant.faults.release(self._plant.model, self._plant.data)
 
     def slip_wire(self, module: str, wire: str, metres: float) -> None:
         """The wire's anchor slides by `metres` (its unstretched length grows)."""
-        with self._unit.lock:
+        with self._unit.plant_lock:
             self._changes += 1
             plant_faults.slip(self._plant, module, wire, metres)
 
     def break_wire(self, module: str, wire: str) -> None:
         """The wire parts: slack for good, until repaired."""
-        with self._unit.lock:
+        with self._unit.plant_lock:
             self._changes += 1
             plant_faults.break_wire(self._plant, module, wire)
 
     def repair_wire(self, module: str, wire: str) -> None:
         """A new wire tied at the present length (with a fresh wire's slack)."""
-        with self._unit.lock:
+        with self._unit.plant_lock:
             self._changes += 1
             plant_faults.repair(self._plant, module, wire)

@@ -240,20 +240,21 @@ class MotorUnitRequests:
         self._drain_quietly(STRAY_FRAMES, QUIET_S)
 
     def _settle(self, wait_s: float) -> None:
-        """Read until no motor owes a reply, for `wait_s` at most (a silent one is not
-        waited for longer); what arrives is only counted."""
+        """Read until no motor owes a reply, waiting `wait_s` at most (a silent one is not
+        waited for longer; frames already in count past it); what arrives is only counted."""
         deadline = time.perf_counter() + wait_s
         motors, by_id, host = self._motors, self._by_id, self._host
-        while any(m.ledger.owed for m in motors):
-            remaining = deadline - time.perf_counter()
-            if remaining <= 0.0:
+        for _ in range(STRAY_FRAMES):
+            if not any(m.ledger.owed for m in motors):
                 return
+            remaining = deadline - time.perf_counter()
+            timeout = 0.0 if self._at_once or remaining <= 0.0 else remaining
             try:
-                msg = self.bus.recv(0.0 if self._at_once else remaining)
+                msg = self.bus.recv(timeout)
             except (can.CanError, OSError):
                 return
             if msg is None:
-                if self._at_once:
+                if timeout == 0.0:
                     return
                 continue
             aid = msg.arbitration_id
