@@ -30,7 +30,6 @@ import contextlib
 import heapq
 import itertools
 import json
-import logging
 import math
 import os
 import socket
@@ -46,7 +45,6 @@ from dwd_sim.world import SimWorld
 from runtime.motors import protocol as p
 from runtime.motors.bus_time import BITRATE, frame_bits
 
-log = logging.getLogger("dwd_sim.server")
 ACCEPT_TIMEOUT_S = 60.0
 HOST_GONE_WAIT_S = 3.0  # how long the motors get to time out alone after the host died
 WARN_EVERY_S = 10.0  # the plant's lag behind the wall clock: said at most this often
@@ -65,7 +63,9 @@ def _answer_first() -> None:
 
 
 def say(line: str) -> None:
-    print(f"dwd sim serve: {line}", file=sys.stderr, flush=True)
+    """One line for the operator (the host forwards it); nobody to tell once the host died."""
+    with contextlib.suppress(OSError):
+        print(f"dwd sim serve: {line}", file=sys.stderr, flush=True)
 
 
 class SimServer:
