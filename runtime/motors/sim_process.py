@@ -35,8 +35,8 @@ class SimProcess:
     """A running `dwd sim serve`; `socket` is where its `dwd-sim` interface connects."""
 
     def __init__(self, proc: subprocess.Popen, folder: Path, info: dict[str, Any],
-                 errors: list[str]) -> None:
-        self.proc, self.folder, self._errors = proc, folder, errors
+                 errors: list[str], forwarder: threading.Thread) -> None:
+        self.proc, self.folder, self._errors, self._forwarder = proc, folder, errors, forwarder
         self.socket = str(info["ready"])
         self.clock = str(info["clock"])
         self.world = bool(info["world"])
@@ -67,19 +67,20 @@ class SimProcess:
             info = _ready(proc, proc.stdout)
         except BaseException:
             _end(proc)
+            _close(proc, forwarder)
             shutil.rmtree(folder, ignore_errors=True)
             raise
         if info is None:
             code = _end(proc)
+            _close(proc, forwarder)  # the forwarder has read the last lines: the pipe closed
             shutil.rmtree(folder, ignore_errors=True)
-            forwarder.join(1.0)  # it has read the last lines once the pipe closes
             last = next((e for e in reversed(errors) if e.strip()), "")
             why = last.removeprefix("dwd sim serve: ") or f"exit code {code}"
             if code == 2:
                 raise ConfigError(f"the simulated robot did not start: {why}")
             raise BusFault(f"the simulated robot (dwd sim serve) did not start: {why}")
         live.set()
-        return cls(proc, folder, info, errors)
+        return cls(proc, folder, info, errors, forwarder)
 
     def describe(self) -> str:
         """Who it is and, once it has ended, how."""
@@ -95,6 +96,7 @@ class SimProcess:
     def end(self) -> int:
         """Wait for the child to finish (it does once the bus said goodbye), else end it."""
         code = _end(self.proc)
+        _close(self.proc, self._forwarder)
         shutil.rmtree(self.folder, ignore_errors=True)
         return code
 
@@ -137,6 +139,15 @@ def _forward(stream: IO[str], seen: list[str], live: threading.Event) -> None:
             for earlier in seen[shown:]:
                 print(earlier, file=sys.stderr, flush=True)
             shown = len(seen)
+
+
+def _close(proc: subprocess.Popen, forwarder: threading.Thread) -> None:
+    """The child's pipes, once it has ended and its last lines are through."""
+    forwarder.join(1.0)
+    if proc.stdout is not None:
+        proc.stdout.close()
+    if proc.stderr is not None and not forwarder.is_alive():  # else it closes with the thread
+        proc.stderr.close()
 
 
 def _end(proc: subprocess.Popen) -> int:
