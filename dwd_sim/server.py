@@ -318,7 +318,7 @@ class SimServer:
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    from runtime.errors import ConfigError
+    from runtime.core.errors import ConfigError
 
     ap = argparse.ArgumentParser(prog="dwd sim serve", description=__doc__.split("\n\n")[0])
     ap.add_argument("--socket", required=True, help="the AF_UNIX socket path to listen on")

@@ -14,8 +14,8 @@ import time
 import can
 import pytest
 
-from runtime.catalog import Catalog
-from runtime.errors import BusFault
+from runtime.core.errors import BusFault
+from runtime.model.catalog import Catalog
 from runtime.motors import protocol as p
 from runtime.motors.bus import open_bus
 from runtime.motors.driver import MotorUnitDriver
@@ -145,7 +145,7 @@ def test_a_rate_the_bus_cannot_carry_is_refused_with_the_figure():
     import subprocess
     import sys
 
-    from runtime.run import check_bus_rate
+    from runtime.session.opening import check_bus_rate
     from tests.conftest import ROOT
 
     unit = _unit()

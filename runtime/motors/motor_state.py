@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
 from runtime.motors import events as ev
 from runtime.motors import protocol as p
 from runtime.motors.config import MotorConfig

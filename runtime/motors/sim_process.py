@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
-from runtime.errors import BusFault, ConfigError
+from runtime.core.errors import BusFault, ConfigError
 
 READY_TIMEOUT_S = 120.0  # building the MuJoCo plant on a loaded machine
 END_TIMEOUT_S = 3.0
