@@ -74,8 +74,12 @@ def main(argv: list[str] | None = None) -> int:
         outcomes = []
         for sc in chosen:
             t0 = time.perf_counter()
-            o = run_scenario(sc, arm, ee, generated=args.generated, seed=args.seed,
-                             rate_hz=args.rate)
+            try:
+                o = run_scenario(sc, arm, ee, generated=args.generated, seed=args.seed,
+                                 rate_hz=args.rate)
+            except DwdError as exc:  # a scenario that could not run is a row that says why
+                o = Outcome(sc.name, sc.doc, sc.expect)
+                o.fail(f"did not run: {exc}")
             if not args.json:
                 print(f"  {sc.name}: {'survived' if o.survived else 'FAILED'} "
                       f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)

@@ -20,6 +20,7 @@ import argparse
 import json
 import multiprocessing
 import sys
+import traceback
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -27,7 +28,7 @@ from typing import NoReturn
 
 from runtime.errors import DwdError
 from runtime.tracking import PAPER
-from runtime.tracking_run import CONTINUUM, ESTIMATORS, RIGID, run_job, study_job
+from runtime.tracking_run import CONTINUUM, ESTIMATORS, RIGID, guarded_job
 from runtime.tracking_study import model_error_table, rate_table, study_jobs
 
 PROG = "dwd bench tracking"
@@ -90,8 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.json:
             print(f"{PROG}: {len(named)} run(s) in {min(args.jobs, len(named))} process(es) "
                   "...", file=sys.stderr, flush=True)
-        results = _run_all([job for _, job in named], args.jobs,
-                           study_job if args.study else run_job)
+        results = _run_all([job for _, job in named], args.jobs, guarded_job)
     except DwdError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
@@ -109,7 +109,14 @@ def _run_all(jobs: list[dict], n: int, work: Callable[[dict], dict]) -> list[dic
     with ProcessPoolExecutor(min(n, len(jobs)), mp_context=ctx) as pool:
         futures = {pool.submit(work, jobs[k]): k for k in order}
         for future in as_completed(futures):
-            done[futures[future]] = _done(future.result(), len(done), len(jobs))
+            k = futures[future]
+            try:
+                run = future.result()
+            except Exception as exc:  # a worker that died: its row says so, with the traceback
+                traceback.print_exception(exc, file=sys.stderr)
+                run = {"module": jobs[k]["arm"], "rate_hz": jobs[k]["rate"],
+                       "failed": f"the job's process failed: {type(exc).__name__}: {exc}"}
+            done[k] = _done(run, len(done), len(jobs))
     return [done[k] for k in range(len(jobs))]
 
 
@@ -151,7 +158,7 @@ def _report(args: argparse.Namespace, named_runs: list[tuple[str, dict]]) -> int
         else:
             doc = runs[0] if len(runs) == 1 and not args.rates else {"runs": runs}
         print(json.dumps(doc, indent=1))
-        return 0
+        return _failed(named_runs)
     if args.study:
         print(f"\nmodel-error study at {args.rate:g} Hz (RMSE and settled error in rad; "
               "each row one realism term off, or the estimator changed):")
@@ -159,15 +166,16 @@ def _report(args: argparse.Namespace, named_runs: list[tuple[str, dict]]) -> int
         return _failed(named_runs)
     for run in runs:
         _print(run)
-    if len(runs) > 1:
-        print(f"\nrate study (rigid arm, {runs[0]['targets']} grid targets; continuum arm, "
+    finished = [run for run in runs if "rmse" in run]
+    if len(runs) > 1 and finished:
+        print(f"\nrate study (rigid arm, {finished[0]['targets']} grid targets; continuum arm, "
               f"{args.continuum} random targets):")
-        print("\n".join(rate_table(runs)))
-    return 0
+        print("\n".join(rate_table(finished)))
+    return _failed(named_runs)
 
 
 def _failed(named_runs: list[tuple[str, dict]]) -> int:
-    """Exit 1 when a study variant failed, each named on stderr."""
+    """Exit 1 when a job failed, each named on stderr (the finished ones are printed)."""
     bad = [(name, run) for name, run in named_runs if "failed" in run]
     for name, run in bad:
         print(f"{PROG}: {name}, {run['module']}: {run['failed']}", file=sys.stderr)
@@ -175,7 +183,12 @@ def _failed(named_runs: list[tuple[str, dict]]) -> int:
 
 
 def _print(run: dict) -> None:
-    if "rmse" not in run:  # the continuum arm alone (a study variant)
+    if "failed" in run:
+        print(f"\n{run['module']} at {run.get('rate_hz', '?'):g} Hz: FAILED: {run['failed']}")
+    c = run.get("continuum")
+    if c and "failed" in c:
+        print(f"\n{c['module']} at {c.get('rate_hz', '?'):g} Hz: FAILED: {c['failed']}")
+    if "rmse" not in run:  # failed, or the continuum arm alone (a study variant)
         return
     r, p = run["rmse"], run["paper"]
     mv = run["move"]
@@ -196,8 +209,7 @@ def _print(run: dict) -> None:
     print(f"  overshoot past the goal: mean {o['mean']} median {o['median']} max {o['max']} rad")
     print(f"  time to settle within {s['band_rad']:g} rad after the move: median {t['median']}"
           f" max {t['max']} s ({s['never']} of {run['targets']} never within the hold)")
-    c = run.get("continuum")
-    if c:
+    if c and "failed" not in c:
         print(f"  continuum arm, {c['order']}: RMSE q vs q̂ {c['rmse']['q_vs_qhat']}, q_ref vs "
               f"q̂ {c['rmse']['qref_vs_qhat']}, q_ref vs q {c['rmse']['qref_vs_q']} rad (bending "
               f"masters), extension |q − q̂| ≤ {c.get('prismatic_error_mm_max')} mm; "

@@ -142,15 +142,15 @@ def run_job(job: dict) -> dict:
                        job["estimator"])
 
 
-def study_job(job: dict) -> dict:
-    """A study variant: a run that fails (the module freed, not settled) is a row that says
-    so, not the end of the whole study."""
+def guarded_job(job: dict) -> dict:
+    """A job that fails (the module freed, not settled, a bad configuration) is a row that says
+    why, not the end of the whole bench: the jobs already finished keep their figures."""
     from runtime.errors import DwdError
 
     try:
         return run_job(job)
     except DwdError as exc:
-        return {"module": job["arm"], "failed": str(exc)}
+        return {"module": job["arm"], "rate_hz": job["rate"], "failed": str(exc)}
 
 
 def grid(opts: RunOptions, steps: int) -> np.ndarray:

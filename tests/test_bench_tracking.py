@@ -146,3 +146,29 @@ def test_a_failed_study_variant_is_a_row_and_exit_1(monkeypatch, capsys):
     assert "FAILED" in rows["no backlash"] and "FAILED" not in rows["default realism"]
     assert "0.0030" in rows["default realism"]
     assert "no backlash, rigid_arm: wait settled rigid_arm: not settled" in err
+
+
+def test_a_failed_rate_job_is_a_row_and_the_finished_ones_are_printed(monkeypatch, capsys):
+    """A rate study whose continuum job fails: the rigid arm's figures at every rate are still
+    printed (and in the JSON), the failure is a row that says why, and the bench exits 1."""
+    from runtime import bench_tracking, tracking_run
+    from runtime.errors import DwdError
+
+    def fake_run(job):
+        if job["arm"] != tracking_run.RIGID:
+            raise DwdError("wait settled continuum_arm: not settled after 12 s (state FREE)")
+        rmse = {"q_vs_qhat": 0.001, "qref_vs_qhat": 0.002, "qref_vs_q": 0.003}
+        return {"module": job["arm"], "rate_hz": job["rate"], "wall_s": 0.0, "rmse": rmse,
+                "targets": 4, "order": "grid", "hold_s": 1.0, "sim_s": 1.0,
+                "bandwidth_hz": [4.0], "motor_kd_nm_s_rad": 0.4, "error": True}
+
+    monkeypatch.setattr(tracking_run, "run_job", fake_run)
+    argv = ["--rates", "50,500", "--continuum", "1", "--jobs", "1", "--json",
+            "--generated", str(GENERATED)]
+    assert bench_tracking.main(argv) == 1
+    out, err = capsys.readouterr()
+    runs = json.loads(out)["runs"]
+    assert [r["rate_hz"] for r in runs] == [50.0, 500.0]
+    assert all(r["rmse"]["qref_vs_q"] == 0.003 for r in runs)
+    assert all("not settled" in r["continuum"]["failed"] for r in runs)
+    assert "continuum_arm: wait settled continuum_arm: not settled" in err
