@@ -280,6 +280,7 @@ def compose(cfg: SimConfig, motor_unit: ModuleFiles, arm: ModuleFiles | None,
     spec.option.integrator = {"euler": mujoco.mjtIntegrator.mjINT_EULER,
                               "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
                               "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+                              "discrete": mujoco.mjtIntegrator.mjINT_DISCRETE,
                               "RK4": mujoco.mjtIntegrator.mjINT_RK4}[cfg.integrator]
     if cfg.cone == "elliptic":
         spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC

@@ -21,7 +21,12 @@ physics:
   update_period_s: 0.002      # [C] whole physics steps: how often the plant refreshes what MuJoCo cannot
                               #     compute itself (wire stiffness from its free length, WDU friction from
                               #     the tension, the torque-speed line, feature engagement); independent of the host
-  integrator: implicitfast    # [C] joint, wire and actuator damping (the motors' Kd too) integrated implicitly
+  integrator: discrete        # [C] damping and stiffness of joints, wires and actuators (the motors' Kd too)
+                              #     inside the constraint solve, implicitly. Each wire spans the motor-unit's
+                              #     and the module's branches of the tree: implicitfast integrates such a
+                              #     tendon's damping explicitly from MuJoCo 4.2 on (4.1: partly implicitly),
+                              #     and the stiff wire on the continuum arm's light units then rattles
+                              #     (tests/test_sim_hold.py); discrete steps it the same on 4.1 and 4.2
   cone: pyramidal             # [C] friction cone; elliptic grips more faithfully at about half the speed
   mount_height_m: 1.2         # [C] motor-arm detacher above the floor
 
@@ -44,12 +49,7 @@ motor:
 wire:
   axial_stiffness_n: 28000.0  # EA: 1000 N tensile strength [P] at ~3.5 % elongation at break [V];
                               #     stiffness EA / free length (relay + in-module path + Bowden), kept as the pose changes
-  loss_time_s: 5.0e-6        # [C] Kelvin-Voigt damping c = k·t of the wire: a polymer fibre's loss factor
-                              #     (~0.015) over the wire's own mode on the lightest module (~500 Hz, the
-                              #     continuum arm's 40 g units): t = tanδ/ω ≈ 5 µs. MuJoCo integrates this
-                              #     cross-branch damping explicitly (4.2 on; 4.1 partly implicitly): above
-                              #     ~50 µs the 1 ms step makes the continuum arm's wires rattle, so keep it
-                              #     small (tests/test_sim_hold.py holds every module still)
+  loss_time_s: 0.0004         # [C] Kelvin-Voigt damping c = k·t of the wire (see physics.integrator)
   diameter_m: 0.001           # [P] Wire Detach Unit table
   pulley_width_m: 0.010       # [P] ten wraps per layer: the radius grows 1 mm per layer
   radius_growth: true         # the winding radius grows with the wound length (see the line above)

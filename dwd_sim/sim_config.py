@@ -249,7 +249,8 @@ def _build(raw: dict) -> SimConfig:
         raise ConfigError("sim config: objects.replace_on_attach must be true or false")
     objects = tuple(_object(name, ob.sub(name)) for name in ob.data if name != "replace_on_attach"
                     and ob.data[name] is not None)
-    integrator = ph.choice("integrator", ("euler", "implicitfast", "implicit", "RK4"))
+    integrator = ph.choice("integrator",
+                           ("euler", "implicitfast", "implicit", "discrete", "RK4"))
     enforce = top.sub("joints").data.get("enforce_assumed")
     if not (isinstance(enforce, list) and all(isinstance(n, str) and n for n in enforce)):
         raise ConfigError("sim config: joints.enforce_assumed must be a list of module names, "

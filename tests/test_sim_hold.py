@@ -3,13 +3,16 @@
 The calibration's constant pull is the plainest thing the simulated robot does:
 every feature engaged, each wire at its declared `calibration.tension_n`. A
 real robot held so is still (within the Wire Detach Units' friction), and so
-must the plant be, whichever MuJoCo release steps it. MuJoCo 4.2 integrates a
-cross-branch tendon's velocity forces explicitly where 4.1 did so partly
-implicitly; with too much Kelvin-Voigt damping on the wire the continuum arm's
-light units then rattle (wires jumping between slack and 30 N) and CALIBRATE
-never settles. This test measures the hold itself, for every module in
-`morphologies/` (an end-effector on every arm): the true motor speeds stay
-under the calibration's stillness threshold and no held wire goes slack.
+must the plant be, whichever MuJoCo release steps it. Each wire is a tendon
+spanning two branches of the tree (the motor-unit's pulley and the module's
+links); from MuJoCo 4.2 on, `implicitfast` integrates such a tendon's damping
+explicitly (4.1 did so partly implicitly), and the stiff wire on the continuum
+arm's light units then rattled (wires jumping between slack and 30 N) so that
+CALIBRATE never settled; the plant now steps with `discrete`, which keeps both
+implicit (dwd_sim/default_sim.yaml, physics.integrator). This test measures
+the hold itself, for every module in `morphologies/` (an end-effector on every
+arm): the true motor speeds stay under the calibration's stillness threshold
+and no held wire goes slack.
 """
 
 from __future__ import annotations
