@@ -13,7 +13,7 @@ routing sites, and the wire on that tendon: elastic and pull-only (a general
 actuator with force `-k (L - L_free) - c L̇` clamped to `[-break, 0]`, no push,
 zero when slack; the plant keeps `k = EA / free length` as the pose changes),
 or, with `wire.axial_stiffness_n: null`, inextensible (an upper length limit
-on the tendon: a rope that goes slack and stretches a seventh to a thirtieth of
+on the tendon: a rope that goes slack and stretches a fortieth or less of
 the real wire, the give of a constraint that stays calm).
 
 An engaged convex-concave feature is a mechanical lock with a little play: a
@@ -65,9 +65,10 @@ FEATURE_SOLIMP = [0.995, 0.995, 0.001, 0.5, 2.0]
 # The arm-ee feature joins two light pulleys (no rotor behind it), which halves its stiffness
 # at the same impedance; 0.999 gives it about the motor-arm features' 2e6 N/m (0.1 mm at 450 N).
 ARM_EE_SOLIMP = [0.999, 0.999, 0.001, 0.5, 2.0]
-# An inextensible wire is a tendon length limit, as hard as stays calm on the continuum arm's
-# light units (impedance 0.99): it stretches a seventh to a thirtieth of the real wire.
-ROPE_SOLIMP = [0.99, 0.99, 0.001, 0.5, 2.0]
+# An inextensible wire is a tendon length limit (impedance 0.999): under the discrete integrator
+# the row is implicit and stays calm on the continuum arm's light units; it stretches a fortieth
+# (continuum arm) to a hundred-and-fortieth (multi-finger gripper) of the real wire.
+ROPE_SOLIMP = [0.999, 0.999, 0.001, 0.5, 2.0]
 OPEN_BAND_M = 1.0e6  # a feature's band before it engages: never reached
 
 

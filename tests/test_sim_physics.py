@@ -86,14 +86,14 @@ def test_wire_stretch_is_f_l_over_ea_of_the_real_path(generated, cfg, module, wi
 
 @pytest.mark.parametrize("module", BODY_MODULES)
 def test_an_inextensible_wire_hardly_stretches(generated, cfg, module):
-    """Wire stretch switched off: a seventh of the real wire's at most (a constraint's give)."""
+    """Wire stretch switched off: a twentieth of the real wire's at most (a constraint's give)."""
     # (the rope's impedance: see dwd_sim/assembly.py ROPE_SOLIMP)
     rope = SimConfig.load({"wire": {"axial_stiffness_n": None, "bowden_length_m": BOWDEN_M}})
     arm = ARMS[0] if module in END_EFFECTORS else None
     s = measure.wire_stretch(rope, generated, module, 0, arm=arm)
     assert s.tension_n[1] - s.tension_n[0] > 80.0  # the rope still pulls
     outside = cfg.wire.relay_length_m + (BOWDEN_M if arm else 0.0)
-    assert abs(s.ratio(cfg.wire.axial_stiffness_n, outside)) < 1 / 7
+    assert abs(s.ratio(cfg.wire.axial_stiffness_n, outside)) < 1 / 20
 
 
 def test_the_friction_band_is_the_papers_at_a_slow_and_a_fast_ramp(generated, specs):
