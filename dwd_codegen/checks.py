@@ -10,7 +10,7 @@ from collections.abc import Iterable
 
 from dwd_codegen.errors import Problem
 from dwd_codegen.schema import Reader
-from dwd_codegen.spec import BASE, ModuleSpec, MotorUnitSpec, Spec
+from dwd_codegen.spec_types import BASE, ModuleSpec, MotorUnitSpec, Spec
 from runtime.motors.ranges import MODEL_RANGES
 
 

@@ -12,128 +12,38 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
 from dwd_codegen import limits, reading, yaml_lines
+from dwd_codegen.checks import check_spec
 from dwd_codegen.consequences import without_consequences
 from dwd_codegen.errors import Problem, SpecError
 from dwd_codegen.motor_unit_spec import Motor as Motor  # re-exported: the spec's types
-from dwd_codegen.motor_unit_spec import MotorUnitSpec, read_motor_unit
+from dwd_codegen.motor_unit_spec import read_motor_unit
 from dwd_codegen.schema import Reader
-from dwd_codegen.spec_control import Control, read_control
-from dwd_codegen.spec_safety import Safety, read_safety
-from dwd_codegen.yaml_lines import LineOf, no_lines
+from dwd_codegen.spec_control import read_control
+from dwd_codegen.spec_safety import read_safety
+from dwd_codegen.spec_types import (  # re-exported: the spec's types
+    BASE,
+    ORIGIN,
+    Branch,
+    Calibration,
+    EeMount,
+    Joint,
+    Link,
+    Master,
+    ModuleSpec,
+    MotorUnitSpec,
+    Point,
+    Spec,
+    Spring,
+    Wire,
+)
+from dwd_codegen.yaml_lines import LineOf
 
-ORIGIN = (0.0, 0.0, 0.0)
-BASE = "base"  # the module's mounting frame: the detacher it attaches through
-
-
-@dataclass(frozen=True)
-class Master:
-    """A joint coordinate the estimator solves for; slave joints follow it."""
-
-    name: str
-    type: str  # revolute | prismatic
-    lo: float
-    hi: float
-
-
-@dataclass(frozen=True)
-class Spring:
-    stiffness: float  # N m/rad or N/m
-    rest: float       # joint value where the element is unloaded
-    kind: str         # spring (pushes both ways) | band (pull only, must stay stretched)
-
-
-@dataclass(frozen=True)
-class Joint:
-    """A physical joint: `value = ratio * master + offset`, about/along `axis` in its link frame."""
-
-    name: str
-    type: str
-    axis: tuple[float, float, float]
-    master: str
-    ratio: float
-    offset: float
-    spring: Spring | None
-    damping: float
-    coupling: str  # rigid (a linkage or gear ties it to its master) | assumed (estimation only)
-
-
-@dataclass(frozen=True)
-class Link:
-    name: str
-    parent: str
-    pos: tuple[float, float, float]
-    rpy: tuple[float, float, float]
-    joints: tuple[Joint, ...]
-    mass_kg: float
-    com: tuple[float, float, float]
-    inertia: tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class Point:
-    link: str
-    pos: tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class Branch:
-    divisor: float
-    path: tuple[Point, ...]
-
-
-@dataclass(frozen=True)
-class Wire:
-    name: str
-    slot: int | None
-    branches: tuple[Branch, ...]
-
-
-@dataclass(frozen=True)
-class EeMount:
-    """Where an arm carries its arm-ee detacher, and which slot its Bowden wire uses."""
-
-    link: str
-    pos: tuple[float, float, float]
-    rpy: tuple[float, float, float]
-    wire_slot: int
-
-
-@dataclass(frozen=True)
-class Calibration:
-    method: str  # joint_limit | gravity
-    q0: tuple[float, ...]
-    tension_n: tuple[float, ...]  # per wire, in the order of `wires`
-    settle_s: float
-
-
-@dataclass(frozen=True)
-class ModuleSpec:
-    name: str
-    kind: str  # arm | end_effector
-    source: str
-    yaml_sha256: str
-    masters: tuple[Master, ...]
-    links: tuple[Link, ...]
-    wires: tuple[Wire, ...]
-    ee_mount: EeMount | None
-    tension_min_n: float | None
-    tension_max_n: float | None
-    calibration: Calibration
-    control: Control
-    safety: Safety = ()  # this module's own fault thresholds (over the motor-unit's)
-    line_of: LineOf = field(default=no_lines, compare=False, repr=False)
-
-    @property
-    def master_names(self) -> tuple[str, ...]:
-        return tuple(m.name for m in self.masters)
-
-
-Spec = MotorUnitSpec | ModuleSpec
+__all__ = ["BASE", "ORIGIN", "Branch", "Calibration", "EeMount", "Joint", "Link", "Master",
+           "ModuleSpec", "Motor", "MotorUnitSpec", "Point", "Spec", "Spring", "Wire", "load"]
 
 
 def load(path: str | Path) -> Spec:
@@ -151,8 +61,6 @@ def load(path: str | Path) -> Spec:
     else:
         raise SpecError([_located(p, data) for p in top.problems])
     typed = list(top.problems)
-    from dwd_codegen.checks import check_spec  # cross-key checks, same problem list
-
     check_spec(spec, top)
     if top.problems:
         problems = without_consequences(typed, top.problems[len(typed):])

@@ -33,13 +33,11 @@ import math
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any
 
 import mujoco
 import numpy as np
 
 from dwd_sim.assembly import ARM, EE, Layout, ModuleFiles, compose
-from dwd_sim.can_interface import register_plant
 from dwd_sim.couplings import Couplings
 from dwd_sim.plant import MitLaw, PlantFactory
 from dwd_sim.plant_faults import PlantFaults
@@ -423,9 +421,4 @@ def plant_factory(*, arm: str | None = None, end_effector: str | None = None,
     return make
 
 
-def install(channel: str = "motor_unit", **kwargs: Any) -> None:
-    """Make every `dwd-sim` bus on `channel` drive a MuJoCo plant (kwargs: `plant_factory`'s)."""
-    register_plant(channel, plant_factory(**kwargs))
-
-
-__all__ = ["ARM", "EE", "MujocoPlant", "Truth", "install", "plant_factory"]
+__all__ = ["ARM", "EE", "MujocoPlant", "Truth", "plant_factory"]

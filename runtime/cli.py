@@ -91,7 +91,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from runtime.session.opening import main as run_main
+    from runtime.operator.run import main as run_main
 
     return run_main(args.rest)
 

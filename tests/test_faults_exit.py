@@ -9,8 +9,8 @@ import pytest
 from dwd_lab.fault_readback import read_back
 from runtime.motors import protocol as p
 from runtime.motors.config import MotorUnitConfig, example_params
+from runtime.operator import run
 from runtime.robot.robot import Robot
-from runtime.session import opening as run
 from tests.conftest import ARMS, GENERATED
 
 pytestmark = pytest.mark.usefixtures("generated")

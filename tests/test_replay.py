@@ -9,13 +9,13 @@ import can
 import numpy as np
 import pytest
 
+from runtime.cli import main as dwd
 from runtime.model.module import CompiledModule
 from runtime.motors import protocol as p
 from runtime.motors.bus import SIM_CHANNEL, frame_to_message, open_bus
 from runtime.motors.can_trace import Note, Tick, decode
 from runtime.motors.driver import MotorUnitDriver
 from runtime.motors.ranges import ranges_for
-from runtime.operator import replay
 from tests.rrd_read import read_scalars
 
 LSB_NM = ranges_for("RS00").lsb("torque")
@@ -76,16 +76,16 @@ def test_replay_reproduces_the_commanded_torques(trace, unit):
 
 def test_dwd_replay_prints_the_summary_and_records_it(trace, generated, tmp_path, capsys):
     path, sent = trace
-    assert replay.main([str(path), "--generated", str(generated), "--json"]) == 0
+    assert dwd(["replay", str(path), "--generated", str(generated), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert [m["motor"] for m in summary["motors"]] == ["m1", "m2", "m3", "m4"]
     assert summary["malformed_frames"] == summary["unknown_frames"] == 0
-    assert replay.main([str(path), "--generated", str(generated)]) == 0
+    assert dwd(["replay", str(path), "--generated", str(generated)]) == 0
     table = capsys.readouterr().out.splitlines()
     assert table[1].split()[:4] == ["motor", "id", "frames", "cmds"]
     assert table[2].split()[:2] == ["m1", "1"] and table[2].split()[3] == str(TICKS + 1)
     out = tmp_path / "replay.rrd"
-    assert replay.main([str(path), "--generated", str(generated), "--record", str(out)]) == 0
+    assert dwd(["replay", str(path), "--generated", str(generated), "--record", str(out)]) == 0
     cmd = read_scalars(out, "/motors/m2/torque_cmd", timeline="trace_time")
     values = [cmd[t] for t in sorted(cmd)]
     np.testing.assert_allclose(values[:-1], sent[:, 1], atol=LSB_NM)
@@ -131,12 +131,12 @@ def test_replay_refuses_bad_traces_in_one_line(generated, tmp_path, capsys, name
     path = tmp_path / name
     if content is not None:
         path.write_bytes(content)
-    assert replay.main([str(path), "--generated", str(generated)]) == 2
+    assert dwd(["replay", str(path), "--generated", str(generated)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("dwd replay: ") and message in err and "\n" not in err
 
 
 def test_replay_without_the_motor_unit_says_what_to_do(trace, tmp_path, capsys):
-    assert replay.main([str(trace[0]), "--generated", str(tmp_path)]) == 2
+    assert dwd(["replay", str(trace[0]), "--generated", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "motor_unit" in err and "make generate" in err and "\n" not in err.strip()

@@ -131,13 +131,6 @@ def print_summary(summary: dict, out: TextIO | None = None) -> None:
               f"{lat:>13s}  {faults}", file=out)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """`dwd replay ARGS`, through the CLI (its one-line errors and exit codes)."""
-    from runtime.cli import main as cli_main
-
-    return cli_main(["replay", *(argv or [])])
-
-
 def run(args: argparse.Namespace) -> int:
     """The `dwd replay` command; bad input raises DwdError (the CLI makes it one line)."""
     if args.deadline_ms <= 0:

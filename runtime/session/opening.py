@@ -1,24 +1,20 @@
-"""`dwd run`: open the bus, start the motor-unit, and run the operator's console or a script.
+"""Opening a session: recorder, bus, motor-unit driver, robot, loop, session; closed in reverse.
 
-Everything that holds a resource is closed in reverse order whatever happens:
-on `quit`, Ctrl-C, SIGTERM, a refused script line or an exception in the
-loop, every module goes FREE, every motor gets zero torque and then stop, and
-the CAN log is closed whole. Exit codes: 0 quit or a finished script, 2 a
-refused or malformed script line (or bad arguments), 130 Ctrl-C, 143 SIGTERM,
-1 the control loop failed.
+`RunOptions` (from `dwd run`'s options, shared by the demo and the benches)
+and `open_session`, an ExitStack in resource order: whatever happens, every
+module goes FREE, every motor gets zero torque and then stop, and the CAN log
+is closed whole.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import signal
-import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from runtime.core.errors import ConfigError, DwdError
+from runtime.core.errors import ConfigError
 from runtime.core.notes import Note, NoteSink
 from runtime.model.catalog import Catalog
 from runtime.motors.bus import open_bus
@@ -32,10 +28,6 @@ from runtime.session.session import Session
 
 DEFAULT_RATE_HZ = 500.0
 SIM_BUSES = ("sim", "sim-realtime")
-
-
-class Terminated(Exception):
-    """The process was asked to stop (SIGTERM)."""
 
 
 @dataclass(frozen=True)
@@ -142,19 +134,6 @@ def _open_recorder(opts: RunOptions) -> Recorder | None:
                          wait_when_behind=opts.bus == "sim")
 
 
-@contextlib.contextmanager
-def terminate_on_sigterm() -> Iterator[None]:
-    """SIGTERM raises `Terminated` in the main thread, so the same clean-up as Ctrl-C runs."""
-    def handler(signum: int, frame: object) -> None:
-        raise Terminated
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def recording_lines(opts: RunOptions, done: bool) -> str | None:
     """What the CLI says about the recording at the start and at the end of a session."""
     if opts.record is None:
@@ -166,41 +145,3 @@ def recording_lines(opts: RunOptions, done: bool) -> str | None:
 
 def print_note(n: Note) -> None:
     print(n.line(), flush=True)
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="dwd run",
-        description="The operator's program: attach modules, calibrate, control, detach. "
-                    "Without --script, an interactive console (type help).",
-        epilog="example: dwd run --bus sim-realtime, then: attach rigid_arm; wait engaged "
-               "rigid_arm; calibrate rigid_arm; wait settled rigid_arm; control rigid_arm; "
-               "target 0.3 0.2")
-    add_run_arguments(ap)
-    ap.add_argument("--script", type=Path, metavar="FILE",
-                    help="run these commands (one a line, # comments) instead of the console")
-    args = ap.parse_args(argv)
-    from runtime.operator.console import run_console
-    from runtime.operator.script import run_script
-
-    try:
-        opts = options_from(args)
-        if args.script is not None and not args.script.is_file():
-            raise ConfigError(f"--script {args.script}: no such file")
-        with terminate_on_sigterm():
-            if args.script is not None:
-                return run_script(opts, args.script)
-            return run_console(opts)
-    except Terminated:
-        print("dwd run: terminated; every module FREE, motors stopped", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print("dwd run: interrupted; every module FREE, motors stopped", file=sys.stderr)
-        return 130
-    except DwdError as exc:
-        print(f"dwd run: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # the loop raised: the session has freed and stopped everything
-        print(f"dwd run: the control loop failed: {exc!r}; every module FREE, motors stopped",
-              file=sys.stderr)
-        return 1
