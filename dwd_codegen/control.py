@@ -55,6 +55,15 @@ def inertia(model: WireModel) -> ca.Function:
                        ["q", "rotor_inertia", "radius"], ["M"])
 
 
+def _slices(**sizes: int) -> dict[str, slice]:
+    """Consecutive slices of one vector, by name, in the order given."""
+    out, start = {}, 0
+    for name, n in sizes.items():
+        out[name] = slice(start, start + n)
+        start += n
+    return out
+
+
 def estimator(model: WireModel, max_iter: int) -> ca.Function:
     """min ‖l − l0 − L(q̂)‖² s.t. q_lo ≤ q̂ ≤ q_hi, by box-constrained Levenberg-Marquardt.
 
@@ -69,14 +78,13 @@ def estimator(model: WireModel, max_iter: int) -> ca.Function:
     nq, nw = model.q.numel(), model.lengths.numel()
     h_fn = ca.Function("H_", [model.q], [model.lengths])
     hg_fn = ca.Function("HG_", [model.q], [model.lengths, model.jacobian])  # one kinematics pass
-    # state: q, mu, done, iterations, cost, then the constants y, scale, lo, hi, tol
-    ns = nq + 4 + 2 * nw + 3 * nq
+    # the iteration's state, one vector for `fold`: what changes, then the constants from y on
+    at = _slices(q=nq, mu=1, done=1, iterations=1, cost=1, y=nw, scale=nw, lo=nq, hi=nq, tol=nq)
+    ns = at["tol"].stop
     s = ca.SX.sym("s", ns)
-    q, mu, iters, cost = s[:nq], s[nq], s[nq + 2], s[nq + 3]
-    off = nq + 4
-    y, scale_w = s[off:off + nw], s[off + nw:off + 2 * nw]
-    c0 = off + 2 * nw
-    lo, hi, tol = s[c0:c0 + nq], s[c0 + nq:c0 + 2 * nq], s[c0 + 2 * nq:c0 + 3 * nq]
+    q, mu, iters, cost = s[at["q"]], s[at["mu"]], s[at["iterations"]], s[at["cost"]]
+    y, scale_w = s[at["y"]], s[at["scale"]]
+    lo, hi, tol = s[at["lo"]], s[at["hi"]], s[at["tol"]]
     h_q, G = hg_fn(q)
     h_q, G = scale_w * h_q, ca.diag(scale_w) @ G
     r = y - h_q
@@ -95,12 +103,12 @@ def estimator(model: WireModel, max_iter: int) -> ca.Function:
     s_next = ca.vertcat(
         ca.if_else(accept, q_try, q),
         ca.if_else(accept, ca.fmax(mu / 3, 1e-15), ca.fmin(mu * 8, 1e8)),
-        done, iters + 1, ca.if_else(accept, cost_try, cost), s[off:])
+        done, iters + 1, ca.if_else(accept, cost_try, cost), s[at["y"].start:])
     iterate = ca.Function("est_iter", [s], [ca.cse(s_next)])
     skip = ca.Function("est_skip", [s], [s])
     switch = ca.Function.conditional("est_switch", [iterate], skip)
     S = ca.MX.sym("S", ns)
-    loop = ca.Function("est_loop", [S], [switch(S[nq + 1], S)]).fold(max_iter)
+    loop = ca.Function("est_loop", [S], [switch(S[at["done"]], S)]).fold(max_iter)
 
     l, l0, q_prev = ca.MX.sym("l", nw), ca.MX.sym("l0", nw), ca.MX.sym("q_prev", nq)
     q_lo, q_hi, tol_in = ca.MX.sym("q_lo", nq), ca.MX.sym("q_hi", nq), ca.MX.sym("tol", nq)
@@ -108,11 +116,13 @@ def estimator(model: WireModel, max_iter: int) -> ca.Function:
     q0 = ca.fmin(ca.fmax(q_prev, q_lo), q_hi)
     y_in = l - l0 + strain / (1 + strain) * extra
     r0 = y_in - h_fn(q0) / (1 + strain)
-    s0 = ca.vertcat(q0, MU0, 0, 0, ca.dot(r0, r0), y_in, 1 / (1 + strain), q_lo, q_hi, tol_in)
-    s_end = loop(s0)
+    start = {"q": q0, "mu": MU0, "done": 0, "iterations": 0, "cost": ca.dot(r0, r0), "y": y_in,
+             "scale": 1 / (1 + strain), "lo": q_lo, "hi": q_hi, "tol": tol_in}
+    assert list(start) == list(at)
+    s_end = loop(ca.vertcat(*start.values()))
     return ca.Function(
         "estimator", [l, l0, q_prev, q_lo, q_hi, tol_in, strain, extra],
-        [s_end[:nq], ca.sqrt(s_end[nq + 3]), s_end[nq + 2], s_end[nq + 1]],
+        [s_end[at["q"]], ca.sqrt(s_end[at["cost"]]), s_end[at["iterations"]], s_end[at["done"]]],
         ["l", "l0", "q_prev", "q_lo", "q_hi", "tol", "strain", "l_extra"],
         ["q_hat", "residual", "iterations", "converged"])
 
@@ -151,9 +161,11 @@ def follower(model: WireModel) -> ca.Function:
     tau = (M @ (w * w * e + 2 * sym["zeta"] * w * (sym["dq_ref"] - sym["dq_hat"])) + sym["integ"]
            + model.tau_gravity + model.tau_elastic)
     step = dt * (M @ (sym["ki"] * w * w * e))
-    names = ["q_hat", "q_ref", "dq_ref", "dq_hat", "integ", "M", "omega_n", "zeta", "ki", "dt"]
-    inputs = [model.q] + [sym[n] for n in names[1:5]] + [M] + [sym[n] for n in names[6:9]] + [dt]
-    return ca.Function("follower", inputs, [tau, step], names, ["tau_ref", "integ_step"])
+    inputs = {"q_hat": model.q, "q_ref": sym["q_ref"], "dq_ref": sym["dq_ref"],
+              "dq_hat": sym["dq_hat"], "integ": sym["integ"], "M": M, "omega_n": w,
+              "zeta": sym["zeta"], "ki": sym["ki"], "dt": dt}
+    return ca.Function("follower", list(inputs.values()), [tau, step], list(inputs),
+                       ["tau_ref", "integ_step"])
 
 
 def integrator(model: WireModel) -> ca.Function:
@@ -278,16 +290,17 @@ def step(model: WireModel, fns: dict[str, ca.Function]) -> ca.Function:
     l, dl, wind = measured_lengths(x["theta"], x["omega"], x["theta0"], x["radius"], x["sign"],
                                    x["growth"])
     strain = x["compliance"] * x["f_applied"]
-    q_hat, residual, iterations, converged = fns["estimator"](
-        l, x["l0"], x["q_prev"], x["q_lo"], x["q_hi"], x["tol"], strain, x["l_extra"])
+    est = fns["estimator"](l=l, l0=x["l0"], q_prev=x["q_prev"], q_lo=x["q_lo"], q_hi=x["q_hi"],
+                           tol=x["tol"], strain=strain, l_extra=x["l_extra"])
     post = _after_estimate(model, fns, sizes)
-    rest = {"dl": dl, "strain": strain, "wind": wind}
-    T_ref, dq_hat, f_ref, tau_ref, integ, tau_unmet, qp_ok, held, omega_ref, kd_ref = post(
-        q_hat, *[rest[n] if n in rest else x[n] for n in POST_INPUTS[1:]])
-    outputs = [T_ref, q_hat, dq_hat, f_ref, tau_ref, integ, residual, converged, iterations,
-               tau_unmet, qp_ok, held, x["f_sent"], omega_ref, kd_ref]
-    return ca.Function("step", [x[n] for n in STEP_INPUTS], outputs, list(STEP_INPUTS),
-                       list(STEP_OUTPUTS))
+    measured = {"q_hat": est["q_hat"], "dl": dl, "strain": strain, "wind": wind}
+    after = post(**{n: measured[n] if n in measured else x[n] for n in POST_INPUTS})
+    out = {**after, "q_hat": est["q_hat"], "residual": est["residual"],
+           "converged": est["converged"], "iterations": est["iterations"],
+           "f_applied_next": x["f_sent"]}
+    assert set(out) == set(STEP_OUTPUTS)
+    return ca.Function("step", [x[n] for n in STEP_INPUTS], [out[n] for n in STEP_OUTPUTS],
+                       list(STEP_INPUTS), list(STEP_OUTPUTS))
 
 
 POST_INPUTS = ("q_hat", "dl", "strain", "wind", "q_ref", "dq_ref", "integ", "dt", "omega_n",
@@ -307,22 +320,28 @@ def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
     q = model.q
     r, sign, mode = x["radius"], x["sign"], x["tension_mode"]
     G = model.jacobian
-    dq_hat = fns["velocity"](ca.diag(1 / (1 + x["strain"])) @ G, x["dl"])
-    M = fns["inertia"](q, x["rotor_inertia"], r)
-    tau_ref, integ_step = fns["follower"](q, x["q_ref"], x["dq_ref"], dq_hat, x["integ"], M,
-                                          x["omega_n"], x["zeta"], x["ki"], x["dt"])
-    f_qp, _, qp_ok = fns["tension_qp"](G, tau_ref, x["lam"], x["f_min"], x["f_max"])
+    dq_hat = fns["velocity"](G=ca.diag(1 / (1 + x["strain"])) @ G, dl=x["dl"])["dq_hat"]
+    M = fns["inertia"](q=q, rotor_inertia=x["rotor_inertia"], radius=r)["M"]
+    follow = fns["follower"](q_hat=q, q_ref=x["q_ref"], dq_ref=x["dq_ref"], dq_hat=dq_hat,
+                             integ=x["integ"], M=M, omega_n=x["omega_n"], zeta=x["zeta"],
+                             ki=x["ki"], dt=x["dt"])
+    tau_ref = follow["tau_ref"]
+    qp = fns["tension_qp"](G=G, tau_ref=tau_ref, lam=x["lam"], f_min=x["f_min"],
+                           f_max=x["f_max"])
     f_cmd = ca.fmin(ca.fmax(x["f_cmd"], x["f_min"]), x["f_max"])
-    f_ref = ca.if_else(mode, f_cmd, f_qp)
+    f_ref = ca.if_else(mode, f_cmd, qp["f_ref"])
     unmet = tau_ref + G.T @ f_ref
-    integ, held = fns["integrator"](x["integ"], integ_step, tau_ref, unmet, x["i_limit"], mode)
-    omega_ref, kd_ref = fns["motor_damping"](G, x["dq_ref"], x["q_ref"] - q, x["omega_n"],
-                                             x["zeta"], x["strain"], x["wind"], x["kd_motor"],
-                                             mode)
-    outputs = [sign * r * f_ref, dq_hat, f_ref, tau_ref, integ, unmet,
-               ca.if_else(mode, 1, qp_ok), held, omega_ref, kd_ref]
+    integ = fns["integrator"](integ=x["integ"], integ_step=follow["integ_step"],
+                              tau_ref=tau_ref, tau_unmet=unmet, i_limit=x["i_limit"], hold=mode)
+    damping = fns["motor_damping"](G=G, dq_ref=x["dq_ref"], e=x["q_ref"] - q,
+                                   omega_n=x["omega_n"], zeta=x["zeta"], strain=x["strain"],
+                                   wind=x["wind"], kd_motor=x["kd_motor"], tension_mode=mode)
+    outputs = {"T_ref": sign * r * f_ref, "dq_hat": dq_hat, "f_ref": f_ref, "tau_ref": tau_ref,
+               "integ_next": integ["integ_next"], "tau_unmet": unmet,
+               "qp_ok": ca.if_else(mode, 1, qp["qp_ok"]), "integ_held": integ["held"],
+               "omega_ref": damping["omega_ref"], "kd_ref": damping["kd_ref"]}
     return ca.Function("step_post", [q] + [x[n] for n in POST_INPUTS[1:]],
-                       [ca.cse(o) for o in outputs])
+                       [ca.cse(o) for o in outputs.values()], list(POST_INPUTS), list(outputs))
 
 
 def control_functions(model: WireModel, max_iter: int) -> list[ca.Function]:

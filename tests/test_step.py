@@ -199,23 +199,15 @@ def test_stalled_gripper_reports_the_object_width(loaded):
     step = control_step(loaded, "parallel_gripper")
     step.set_estimator_model(axial_stiffness_n=None)
     step.calibrate(np.zeros(1))
-    step.command_width(0.0)
     c = step.body.control
+    closed = min(-c.width_open_m / c.width_per_master, step.q_hi[0])
+    step.q_ref[0] = closed  # asked to close fully (what `width 0` plans to)
     q_obj = (0.030 - c.width_open_m) / c.width_per_master
     l = step.module["H"](np.array([q_obj]))[0] + step.l0
     theta = -l / (step.wiring.radius_m * step.wiring.sign)
     for _ in range(3):
         step.tick(theta, np.zeros(1), 0.002)
     assert step.width_m() == pytest.approx(0.030, abs=1e-9)
-    closed = min(-c.width_open_m / c.width_per_master, step.q_hi[0])
-    assert step.q_ref[0] == pytest.approx(closed)  # asked to close fully
-
-
-def test_width_mode_is_refused_where_the_module_has_none(loaded):
-    from runtime.core.errors import RefusedCommand
-
-    with pytest.raises(RefusedCommand, match="no width mode"):
-        control_step(loaded, "multi_finger_gripper").command_width(0.02)
 
 
 def test_tick_feeds_the_estimate_and_integrator_back_in_c(loaded):

@@ -115,13 +115,6 @@ class ControlStep:
                                integral_time_s, min_ticks_per_cycle, motor_kd_nm_s_rad))
         return self.gains
 
-    def set_limits(self, i_limit: np.ndarray | float | None = None,
-                   lam: np.ndarray | float | None = None) -> None:
-        """Override the integrator's clamp or the QP's torque weights (the manifest's: default)."""
-        for name, value in (("i_limit", i_limit), ("lam", lam)):
-            if value is not None:
-                self._fn.input(name)[...] = value
-
     def set_estimator_model(self, axial_stiffness_n: float | None = None,
                             extra_length_m: float = 0.0,
                             radius_growth_m_per_rad: float = 0.0) -> None:
@@ -179,18 +172,6 @@ class ControlStep:
         else:
             self._mode[...] = 1.0
             self._f_cmd[...] = f_cmd_n
-
-    def command_width(self, width_m: float) -> None:
-        """Jaw-width mode (parallel gripper): position control of the master that sets the width."""
-        c = self.body.control
-        if c.width_open_m is None:
-            raise RefusedCommand(
-                f"{self.module.name} has no width mode; its modes are {list(c.modes)}"
-            )
-        q = (width_m - c.width_open_m) / c.width_per_master
-        self.command_tension(None)
-        self.q_ref[0] = min(max(q, self.q_lo[0]), self.q_hi[0])
-        self.dq_ref[0] = 0.0
 
     def width_m(self) -> float:
         """The opening the estimator sees: a stalled closing gives the grasped object's width."""

@@ -63,10 +63,10 @@ class StabilityReport:
 def check_rate(module: CompiledModule, wiring: Wiring, period_s: float,
                gains: LoopGains | None = None) -> StabilityReport:
     """The loop of `module` at `period_s` (declared gains unless given); refused if unstable."""
-    if module.body is None:
-        raise RefusedCommand(f"{module.name} is a {module.kind}: it has no control loop")
-    return check_loop(generated_evaluator(module), module.name, module.body, wiring,
-                      gains or loop_gains(module.body, period_s))
+    body = module.body
+    assert body is not None, "ControlStep refuses a module without a body before this"
+    return check_loop(generated_evaluator(module), module.name, body, wiring,
+                      gains or loop_gains(body, period_s))
 
 
 def check_loop(evaluate: Evaluate, name: str, body: BodyParams, wiring: Wiring,

@@ -1,6 +1,7 @@
 """The runtime's small exception tree: each error carries the fact a person needs.
 
-The CLI turns any of these into one line on stderr and exit code 2.
+The CLI turns a `DwdError` into one line on stderr and exit code 2. `MisuseError`
+is not one: a bug in the program keeps its traceback.
 """
 
 
@@ -24,6 +25,6 @@ class ConfigError(DwdError):
     """A bad command-line value or configuration file."""
 
 
-class MisuseError(DwdError):
+class MisuseError(RuntimeError):
     """The program used an object in a way its state does not allow (a closed driver, a tick
     before start, a NaN command): a bug in the caller, never an operator's refused request."""

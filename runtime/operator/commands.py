@@ -156,8 +156,6 @@ def do_free(s: Session, args: list[str]) -> str:
 
 
 def do_target(s: Session, args: list[str]) -> str:
-    if "random" in args:
-        return _random_target(s, [a for a in args if a != "random"])
     duration = None
     if "--duration" in args:
         k = args.index("--duration")
@@ -167,26 +165,28 @@ def do_target(s: Session, args: list[str]) -> str:
         if duration <= 0:
             raise UsageError("--duration must be > 0 s")
         args = args[:k] + args[k + 2:]
-    m, rest = _module(s, args, "arm", "target")
-    n = len(m.body.masters)
-    if len(rest) != n:
-        names = " ".join(f"<{x.name}>" for x in m.body.masters)
-        raise UsageError(f"usage: target [{m.name}] {names} [--duration S] ({n} values, got "
-                         f"{len(rest)})")
-    q = np.array([_number(w, m.body.masters[i].name) for i, w in enumerate(rest)])
+    if "random" in args:
+        m, rest = _module(s, [a for a in args if a != "random"], "arm", "target random")
+        if rest:
+            raise UsageError("usage: target random [<module>] [--duration S]")
+        q = _random_target(s, m)
+    else:
+        m, rest = _module(s, args, "arm", "target")
+        n = len(m.body.masters)
+        if len(rest) != n:
+            names = " ".join(f"<{x.name}>" for x in m.body.masters)
+            raise UsageError(f"usage: target [{m.name}] {names} [--duration S] ({n} values, "
+                             f"got {len(rest)})")
+        q = np.array([_number(w, m.body.masters[i].name) for i, w in enumerate(rest)])
     took = s.at_boundary(lambda: m.target(q, s.loop.t_s, duration))
     goal = ", ".join(f"{x.name} {v:g}" for x, v in zip(m.body.masters, q, strict=True))
     return f"{m.name}: moving to {goal} in {took:.2f} s"
 
 
-def _random_target(s: Session, args: list[str]) -> str:
+def _random_target(s: Session, m: AttachedModule) -> np.ndarray:
     """A target drawn from the session's seeded stream, inside the central 80 % of each range."""
-    m, rest = _module(s, args, "arm", "target random")
-    if rest:
-        raise UsageError("usage: target random [<module>]")
     lo, hi = m.body.q_lo, m.body.q_hi
-    q = lo + (0.1 + 0.8 * s.rng.random(len(lo))) * (hi - lo)
-    return do_target(s, [m.name, *(f"{v:.6f}" for v in q)])
+    return lo + (0.1 + 0.8 * s.rng.random(len(lo))) * (hi - lo)
 
 
 def do_phase(s: Session, args: list[str]) -> str:

@@ -166,9 +166,9 @@ class AttachedModule:
                                            self.settings.calibrate)
             self.commands[:] = [MotorCommand(t) for t in self._cal_torque]
         elif self.state is State.CONTROL:
-            c = self.control
-            c.command_tension(None)
-            c.reset(c.q_hat_last.copy())  # hold where the estimate is: q_ref = q̂, no integral
+            step = self.control
+            step.command_tension(None)
+            step.reset(step.q_hat_last.copy())  # hold where the estimate is: q_ref = q̂, no integral
             self._blend_until = t_s + self.settings.blend_s
         why = f" ({reason})" if reason else ""
         notes(Note(t_s, self.name, "fault" if fault else "state",
@@ -184,9 +184,9 @@ class AttachedModule:
                if not np.isfinite(v) or not m.lo <= v <= m.hi]
         if bad:
             raise RefusedCommand(f"{self.name}: target refused: {'; '.join(bad)}")
-        c = self.control
-        c.command_tension(None)
-        start = c.q_ref.copy()
+        step = self.control
+        step.command_tension(None)
+        start = step.q_ref.copy()
         if duration_s is None:
             self.move = MinJerkMove.at_speed(start, np.clip(q, lo, hi), t_s,
                                              self.body.control.max_speed)
@@ -256,20 +256,20 @@ class AttachedModule:
             self.commands[i] = a.command(i)
 
     def _tick_calibrate(self, t_s: float, dt_s: float, notes: NoteSink) -> None:
-        c = self.calibrating
-        assert c is not None
-        if not c.done:
-            if c.update(t_s, self._omega):
+        cal = self.calibrating
+        assert cal is not None
+        if not cal.done:
+            if cal.update(t_s, self._omega):
                 self.control.calibrate(self._theta)
                 self.control.command_tension(self.body.calibration.tension_n)
                 self.calibrated = True
                 notes(Note(t_s, self.name, "calibrated",
-                           f"{self.name}: calibrated after {t_s - c.t0_s:.2f} s at q0 = "
+                           f"{self.name}: calibrated after {t_s - cal.t0_s:.2f} s at q0 = "
                            f"{_fmt(self.body.calibration.q0)}; control {self.name} next"))
                 self._hold_calibration(dt_s)  # outputs current from this tick on
-            elif c.timed_out(t_s):
+            elif cal.timed_out(t_s):
                 self.request(Request.FREE, t_s, notes, fault=True, reason=(
-                    f"CALIBRATE did not settle within {c.settings.timeout_s:g} s"))
+                    f"CALIBRATE did not settle within {cal.settings.timeout_s:g} s"))
             return
         self._hold_calibration(dt_s)
 
@@ -281,17 +281,17 @@ class AttachedModule:
         self.control.sent(self._cal_f)
 
     def _tick_control(self, t_s: float, dt_s: float, notes: NoteSink) -> None:
-        c = self.control
+        step = self.control
         if self.move is not None:
-            self.move.write(t_s, c.q_ref, c.dq_ref)
+            self.move.write(t_s, step.q_ref, step.dq_ref)
             if self.move.done(t_s):
                 self.move = None
         self._step(dt_s)
         g = self.grasp
-        if g is not None and g.update(t_s, c.out.dq_hat, self.settings.stall_s):
+        if g is not None and g.update(t_s, step.out.dq_hat, self.settings.stall_s):
             notes(Note(t_s, self.name, "grasp", self._closed_text()))
         still = self.move is None and (g is None or g.reported) and all(
-            abs(v) < lim for v, lim in zip(c.out.dq_hat.tolist(), self._still_list, strict=True))
+            abs(v) < lim for v, lim in zip(step.out.dq_hat.tolist(), self._still_list, strict=True))
         if not still:
             self._still_since = None
         elif self._still_since is None:
@@ -311,14 +311,13 @@ class AttachedModule:
     def _blend(self, f_ref: list[float]) -> list[float]:
         """Bumpless transfer from the calibration tensions to the controller's: the torques."""
         a = 1.0 - (self._blend_until - self._t_s) / self.settings.blend_s
-        f = [(1.0 - a) * c + a * q for c, q in zip(self._cal_f, f_ref, strict=True)]
+        f = [(1.0 - a) * f_cal + a * f_ctl for f_cal, f_ctl in zip(self._cal_f, f_ref, strict=True)]
         self.control.sent(f)
         w = self.wiring
         return [float(s) * w.radius_m * x for s, x in zip(w.sign, f, strict=True)]
 
     def _closed_text(self) -> str:
-        c = self.body.control
-        if c.width_open_m is not None:
+        if self.body.control.width_open_m is not None:
             return (f"{self.name}: closing stalled; the jaws read "
                     f"{self.control.width_m() * 1000:.1f} mm apart")
         return f"{self.name}: closing stalled at {_fmt(self.control.out.q_hat)}"
@@ -326,7 +325,7 @@ class AttachedModule:
     # ------------------------------------------------------------------ reading
 
     def status(self) -> str:
-        c, out = self.control, self.control.out
+        step, out = self.control, self.control.out
         parts = [f"{self.name:22s} {self.state:9s}"]
         if self.state is State.ATTACH and self.attaching is not None:
             a = self.attaching
@@ -337,7 +336,7 @@ class AttachedModule:
         elif self.state is State.CALIBRATE and not self.calibrated:
             parts.append("settling")
         if self.stepped or self.state is State.CONTROL:
-            parts.append(f"q̂ {_fmt(out.q_hat)}  q_ref {_fmt(c.q_ref)}  "
+            parts.append(f"q̂ {_fmt(out.q_hat)}  q_ref {_fmt(step.q_ref)}  "
                          f"f_ref {_fmt(out.f_ref_n, '.1f')} N  converged "
                          f"{int(out.converged[0])}")
         if self.move is not None:

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from runtime.core.errors import ConfigError
 from runtime.core.notes import NoteSink
 from runtime.motors.driver import MotorUnitDriver
 from runtime.motors.events import TickResult
@@ -57,10 +58,10 @@ class ControlLoop:
     """Runs ticks; the caller decides when (a thread in real time, a script in lock-step)."""
 
     def __init__(self, driver: MotorUnitDriver, robot: Robot, rate_hz: float, *,
-                 realtime: bool, notes: NoteSink) -> None:
+                 realtime: bool, notes: NoteSink, safety: SafetyMonitor) -> None:
         if not 1.0 <= rate_hz <= 2000.0:
-            raise ValueError(f"rate {rate_hz} Hz outside 1..2000 Hz")
-        self.driver, self.robot, self.notes = driver, robot, notes
+            raise ConfigError(f"control rate {rate_hz:g} Hz: use 1..2000 Hz (500 is the default)")
+        self.driver, self.robot, self.notes, self.safety = driver, robot, notes, safety
         self.rate_hz = float(rate_hz)
         self.period_s = 1.0 / self.rate_hz
         self.realtime = realtime
@@ -69,7 +70,6 @@ class ControlLoop:
         self.overruns = 0
         self.last: TickResult | None = None
         self.observers: list[TickObserver] = []
-        self.safety: SafetyMonitor | None = None  # set by the session: fault reactions
         self._after: list[Callable[[], None]] = []
         self._compute_us = np.zeros(STATS_WINDOW)  # this thread's CPU time per tick
         self._wall_us = np.zeros(STATS_WINDOW)  # wall time per tick (waits on the bus too)
@@ -95,12 +95,9 @@ class ControlLoop:
             self._t0 = started
         result = self.driver.tick(self.robot.commands)
         self.t_s = t_s = (started - self._t0) if self.realtime else self.ticks * self.period_s
-        safety = self.safety
-        if safety is not None:
-            safety.check_feedback(t_s, result)
+        self.safety.check_feedback(t_s, result)
         self.robot.tick(t_s, self.period_s, result.feedback, self.notes)
-        if safety is not None:
-            safety.check_modules(t_s, result)
+        self.safety.check_modules(t_s, result)
         self.last = result
         prev = self._start_s[(self.ticks - 1) % STATS_WINDOW] if self.ticks else started
         self.last_period_us = (started - prev) * 1e6

@@ -22,7 +22,6 @@ from runtime.motors.driver import MotorUnitDriver
 from runtime.recording import Recorder, timestamped_path
 from runtime.robot.attached import Settings
 from runtime.robot.robot import Robot
-from runtime.session.loop import ControlLoop
 from runtime.session.recording import SessionRecorder
 from runtime.session.session import Session
 
@@ -112,9 +111,8 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
         driver.start()
         stack.callback(driver.close)
         robot = Robot(unit, period, settings)
-        loop = ControlLoop(driver, robot, opts.rate_hz, realtime=opts.bus != "sim",
-                           notes=lambda n: None)
-        session = Session(bus, driver, robot, loop, catalog, sinks, opts.seed)
+        session = Session(bus, driver, robot, catalog, sinks, rate_hz=opts.rate_hz,
+                          realtime=opts.bus != "sim", seed=opts.seed)
         if rec is not None:
             recorder = SessionRecorder(rec, session, truth_every=1 if opts.bus == "sim" else max(
                 1, round(opts.rate_hz / 100)))

@@ -40,12 +40,13 @@ T = TypeVar("T")
 class Session:
     """Everything `dwd run` runs, with one safe way in (`at_boundary`) and one way out (`close`)."""
 
-    def __init__(self, bus: Any, driver: MotorUnitDriver, robot: Robot, loop: ControlLoop,
-                 catalog: Catalog, sinks: list[NoteSink], seed: int = 0) -> None:
-        self.bus, self.driver, self.robot, self.loop, self.catalog = (
-            bus, driver, robot, loop, catalog)
+    def __init__(self, bus: Any, driver: MotorUnitDriver, robot: Robot, catalog: Catalog,
+                 sinks: list[NoteSink], *, rate_hz: float, realtime: bool, seed: int = 0) -> None:
+        self.bus, self.driver, self.robot, self.catalog = bus, driver, robot, catalog
         self.world = getattr(bus, "world", None)  # the simulated world's hands, if simulated
         self.sinks = sinks
+        self.loop = ControlLoop(driver, robot, rate_hz, realtime=realtime, notes=self.note,
+                                safety=SafetyMonitor(robot, self.note))
         self.rng = np.random.default_rng(seed)  # `target random`: deterministic for a seed
         self._queue: queue.SimpleQueue[tuple[Callable[[], Any], Future]] = queue.SimpleQueue()
         self._thread: threading.Thread | None = None
@@ -53,8 +54,6 @@ class Session:
         self.failure: BaseException | None = None
         self.recording: Any = None  # the SessionRecorder, when the session is recorded
         self._closed = False
-        loop.notes = self.note
-        loop.safety = SafetyMonitor(robot, self.note)
 
     # ------------------------------------------------------------------ notes
 
@@ -86,10 +85,8 @@ class Session:
                 self._drain()
                 self.loop.tick()
                 self.loop.pace()
-        except BaseException as exc:  # the loop died: make the robot safe, tell the operator
-            self.failure = exc
-            log.exception("control loop stopped")
-            self._emergency(f"control loop stopped: {exc}")
+        except BaseException as exc:
+            self._died(exc)
         finally:
             self._drain(cancel=True)
 
@@ -147,10 +144,17 @@ class Session:
         try:
             self.loop.tick()
         except Exception as exc:
-            self.failure = exc
-            log.error("control loop stopped: %r", exc)
-            self._emergency(f"control loop stopped: {exc!r}")
+            self._died(exc)
             raise
+
+    def _died(self, exc: BaseException) -> None:
+        """The loop raised (on its thread or here): log it once — with its traceback unless it
+        is an operator's error (a `DwdError`: one line) — and make the robot safe (every
+        module FREE); `failure` keeps it for the operator's one line."""
+        self.failure = exc
+        log.error("control loop stopped: %r", exc,
+                  exc_info=None if isinstance(exc, DwdError) else exc)
+        self._emergency(f"control loop stopped: {exc!r}")
 
     def wait_ticks(self, n: int = 1) -> None:
         """Let `n` whole ticks go out (e.g. so zero torque has been sent)."""
