@@ -2,7 +2,8 @@
 
 The vocabulary `protocol` encodes and decodes with (and re-exports): a 29-bit
 identifier is bits 28-24 communication type, 23-8 "data area 2" (host id,
-torque or status, by type), 7-0 destination; data is eight bytes.
+torque or status, by type), 7-0 destination; data is eight bytes. Also the
+manual's uint16 scaling of a value over its range, and `MalformedFrame`.
 """
 
 from __future__ import annotations
@@ -105,3 +106,24 @@ class FrameLike(Protocol):
 def make_id(comm_type: int, area2: int, dest: int) -> int:
     """The 29-bit identifier from its three fields."""
     return ((comm_type & 0x1F) << 24) | ((area2 & 0xFFFF) << 8) | (dest & 0xFF)
+
+
+class MalformedFrame(ValueError):
+    """A frame that cannot be decoded; the driver drops and counts it."""
+
+
+def float_to_uint(x: float, lo: float, hi: float) -> int:
+    """The manual's encoder: clamp to [lo, hi] (±inf saturate), then truncate onto 0..65535."""
+    if x < lo:
+        x = lo
+    elif x > hi:
+        x = hi
+    elif x != x:  # NaN: no meaningful frame exists
+        raise ValueError("cannot encode NaN")
+    u = int((x - lo) * 65535.0 / (hi - lo))
+    return u if u < 0xFFFF else 0xFFFF
+
+
+def uint_to_float(u: int, lo: float, hi: float) -> float:
+    """The manual's decoder of a uint16 spread over [lo, hi]."""
+    return u * (hi - lo) / 65535.0 + lo

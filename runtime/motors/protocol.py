@@ -9,7 +9,7 @@ decoders turn a `Frame` into a typed request (host → motor) or reply
 at the bus edge (`runtime.motors.bus`), so this module can be tested, fuzzed and
 reused by the simulated firmware without a bus.
 
-Scaled quantities use the manual's formulas exactly: encode
+Scaled quantities (`frame.float_to_uint`, re-exported) use the manual's formulas exactly: encode
 `u = int((clamp(x) - min) * 65535 / (max - min))` (truncating: the round-trip
 error is below one LSB and never positive), decode `x = u * (max - min) / 65535
 + min`. Out-of-range values (±inf too) are clamped, as the motor would saturate
@@ -36,10 +36,13 @@ from runtime.motors.frame import (
     FeedbackFault,
     Frame,
     FrameLike,
+    MalformedFrame,
     MotorMode,
+    float_to_uint,
     make_id,
 )
 from runtime.motors.frame import flag_names as flag_names  # re-exported with the vocabulary
+from runtime.motors.frame import uint_to_float as uint_to_float
 from runtime.motors.ranges import (
     PARAMS_BY_INDEX,
     ModelRanges,
@@ -56,27 +59,6 @@ _REPORT_MAGIC = bytes(range(1, 7))
 _U16 = struct.Struct(">HHHH")
 _PARAM = struct.Struct("<HH4s")
 _WORDS = struct.Struct("<II")
-
-
-class MalformedFrame(ValueError):
-    """A frame that cannot be decoded; the driver drops and counts it."""
-
-
-def float_to_uint(x: float, lo: float, hi: float) -> int:
-    """The manual's encoder: clamp to [lo, hi] (±inf saturate), then truncate onto 0..65535."""
-    if x < lo:
-        x = lo
-    elif x > hi:
-        x = hi
-    elif x != x:  # NaN: no meaningful frame exists
-        raise ValueError("cannot encode NaN")
-    u = int((x - lo) * 65535.0 / (hi - lo))
-    return u if u < 0xFFFF else 0xFFFF
-
-
-def uint_to_float(u: int, lo: float, hi: float) -> float:
-    """The manual's decoder of a uint16 spread over [lo, hi]."""
-    return u * (hi - lo) / 65535.0 + lo
 
 
 # ----------------------------------------------------------------------------- requests
