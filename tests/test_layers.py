@@ -111,10 +111,10 @@ def test_each_runtime_layer_imports_only_itself_and_the_layers_below():
     assert upward == []
 
 
-def test_the_runtime_reaches_the_experiments_only_from_the_cli_and_only_when_a_verb_runs():
+def test_the_experiments_are_reached_only_from_the_cli_and_only_when_a_verb_runs():
     bad = [f"{i.where()}: {i.source} imports {i.target}" for i in imports()
-           if i.source.startswith("runtime") and i.target.split(".")[0] == "dwd_lab"
-           and not (layer(i.source) == "cli" and i.nested)]
+           if i.target.split(".")[0] == "dwd_lab" and not i.source.startswith("dwd_lab")
+           and not (i.source.startswith("runtime") and layer(i.source) == "cli" and i.nested)]
     assert bad == []
 
 

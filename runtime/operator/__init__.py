@@ -1,1 +1,1 @@
-"""What the operator drives: the command table, the console, scripts, replay and the viewer."""
+"""What the operator drives: the command table, console, scripts, `dwd run`, replay, viewer."""
