@@ -23,7 +23,7 @@ import pytest
 from dwd_sim import measure
 from dwd_sim.assembly import ModuleFiles
 from dwd_sim.sim_config import SimConfig
-from runtime.calibration import CalibrateSettings
+from runtime.robot.calibration import CalibrateSettings
 from tests.conftest import ARMS, BODY_MODULES, END_EFFECTORS
 
 SETTLE_S = 1.5   # the pull builds up and the module comes to rest (no module needs longer here)
