@@ -279,7 +279,11 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("motor_reset", "arm", "motor_mode",
              "an arm motor power-cycles (brown-out): reset mode, RAM parameters and turns lost",
              _power_cycle("arm"), motors_restart=True),
-    Scenario("overtension", "ee", "overtension",
+    # The yank (a step of 3·f_max) reaches the rotor as a two-tick spike of the measured pull
+    # (278, 717 N; true 845 N) under the discrete integrator, then the rotor spins up past
+    # 50 rad/s and the differentiated speed under-reads it, so the three-tick over-tension
+    # streak may not form: the limits check frees it instead (11 ticks from the injection).
+    Scenario("overtension", "ee", "overtension|limits",
              "a hand pulls the end-effector open: its wire well over f_max", _overtension,
              _release, prepare=_mid_range),
     Scenario("wire_slip", "arm", "estimator|limits",
