@@ -39,7 +39,7 @@ from collections.abc import Sequence
 
 import can
 
-from runtime.core.errors import BusFault, ConfigError, MisuseError
+from runtime.core.errors import ConfigError, MisuseError
 from runtime.motors import events as ev
 from runtime.motors import protocol as p
 from runtime.motors.bus import frame_to_message
@@ -48,7 +48,6 @@ from runtime.motors.config import MotorUnitConfig
 from runtime.motors.events import MotorCommand
 from runtime.motors.ledger import PROBE_AFTER
 from runtime.motors.motor_state import MotorState, feedback_of
-from runtime.motors.ranges import CAN_TIMEOUT_TICKS_PER_S
 from runtime.motors.requests import FEEDBACK, READ, MotorUnitRequests
 
 log = logging.getLogger(__name__)
@@ -56,8 +55,9 @@ log = logging.getLogger(__name__)
 #: Frames a tick reads before sending (left from the last tick) and after its deadline, at most.
 _MAX_STALE_FRAMES = 64
 _MAX_OVERTIME_FRAMES = 16
-#: How long set-up listens for stray frames after switching active reporting off.
-_QUIET_S = 0.02
+#: How long the stop waits for a motor's reply before its next frame (a reply takes < 1 ms).
+STOP_REPLY_WAIT_S = 0.005
+_CLOSING = -1_000_000  # the ledger tag of the shut-down frames
 
 
 class MotorUnitDriver(MotorUnitRequests):
@@ -112,32 +112,13 @@ class MotorUnitDriver(MotorUnitRequests):
             raise
 
     def _setup(self, clear_faults: bool) -> None:
-        cfg, host = self.config, self._host
         self._filters_before = self.bus.filters
         try:
-            self.bus.set_filters(host_filters(host))
+            self.bus.set_filters(host_filters(self._host))
         except (can.CanError, OSError, NotImplementedError) as e:
             log.warning("receive filters not set (%s); frames are filtered in Python", e)
         self._reporting_off()
-        self._request_all(lambda m: p.stop(m.cfg.can_id, host, clear_fault=clear_faults), "stop")
-        self.write_param("run_mode", 0)
-        self.write_param("limit_torque", {m.cfg.name: m.cfg.torque_limit_nm for m in self._motors})
-        self.write_param("canTimeout", cfg.can_timeout_ms * CAN_TIMEOUT_TICKS_PER_S // 1000)
-        mech_pos = self.read_param("mechPos")
-        replies = self._request_all(lambda m: p.enable(m.cfg.can_id, host), "enable")
-        bad = []
-        for m in self._motors:
-            fb = replies[m.cfg.can_id]
-            assert isinstance(fb, p.Feedback)
-            position = m.counter.seed(fb.angle_rad, float(mech_pos[m.cfg.name]))
-            m.mode, m.faults = fb.mode, fb.faults
-            m.feedback = feedback_of(m, fb, position)
-            if fb.mode is not p.MotorMode.RUN or fb.faults:
-                bad.append(f"{m.cfg.name} (CAN id {m.cfg.can_id}): mode {fb.mode.name}, "
-                           f"faults {p.flag_names(fb.faults)}")
-            m.ledger.write_off()  # set-up is over: stray replies from here on answer nothing
-        if bad:
-            raise BusFault("motors did not enable: " + "; ".join(bad))
+        self._bring_up(self._motors, clear_faults)
         log.info("motor-unit enabled: %s", ", ".join(m.cfg.name for m in self._motors))
 
     def restart(self, names: Sequence[str]) -> None:
@@ -155,51 +136,23 @@ class MotorUnitDriver(MotorUnitRequests):
         unknown = sorted(set(names) - {m.cfg.name for m in motors})
         if unknown:
             raise ConfigError(f"restart: no motor named {', '.join(unknown)}")
-        host, cfg = self._host, self.config
-        self._request_all(lambda m: p.stop(m.cfg.can_id, host, clear_fault=True),
-                          "stop and clear faults", motors=motors)
-        self.write_param("run_mode", 0)
-        self.write_param("limit_torque", {m.cfg.name: m.cfg.torque_limit_nm for m in self._motors})
-        self.write_param("canTimeout", cfg.can_timeout_ms * CAN_TIMEOUT_TICKS_PER_S // 1000)
-        mech_pos = self.read_param("mechPos")
-        replies = self._request_all(lambda m: p.enable(m.cfg.can_id, host), "enable",
-                                    motors=motors)
-        bad = []
-        for m in motors:
-            fb = replies[m.cfg.can_id]
-            assert isinstance(fb, p.Feedback)
-            m.counter.reset()
-            position = m.counter.seed(fb.angle_rad, float(mech_pos[m.cfg.name]))
-            m.mode, m.faults = fb.mode, fb.faults
-            m.feedback = feedback_of(m, fb, position)
-            m.stale_ticks = 0
-            if fb.mode is not p.MotorMode.RUN or fb.faults:
-                bad.append(f"{m.cfg.name}: mode {fb.mode.name}, faults {p.flag_names(fb.faults)}")
-            m.ledger.write_off()
-        if bad:
-            raise BusFault("motors did not enable: " + "; ".join(bad))
+        self._bring_up(motors, clear_faults=True)
         log.info("restarted %s", ", ".join(names))
 
-    def _reporting_off(self) -> None:
-        """Active reporting (type 24) off: on old firmware its reports arrive as type 2 and
-        would look like replies. Whether the motor answers this is not documented, so nothing
-        is awaited; what arrives while the bus goes quiet is dropped."""
-        for m in self._motors:
-            try:
-                self.bus.send(frame_to_message(p.active_report(m.cfg.can_id, self._host,
-                                                               enabled=False)))
-            except (can.CanError, OSError) as e:
-                raise BusFault(f"cannot send active-report-off to {m.cfg.name}: {e}") from e
-        self._drain_quietly(_MAX_STALE_FRAMES, _QUIET_S)
-
     def close(self) -> None:
-        """Zero torque, then stop, to every motor; safe to call twice, never raises on the bus."""
+        """Zero torque, then stop, to every motor, each only once the motor has answered what
+        it was sent before (a few ms at most); safe to call twice, never raises on the bus."""
         if self._closed:
             return
         self._closed = True
         if not self._started:
             return
+        gone = getattr(self.bus, "gone", None)
+        if gone:  # a simulated robot that died: nobody to stop, nothing to send
+            log.info("motor-unit not stopped: %s", gone)
+            return
         host = self._host
+        self._settle(STOP_REPLY_WAIT_S)  # the last tick's replies still on their way
         for make in (
             lambda m: p.operation_control(m.cfg.can_id, m.cfg.ranges),
             lambda m: p.stop(m.cfg.can_id, host),
@@ -209,7 +162,9 @@ class MotorUnitDriver(MotorUnitRequests):
                     self.bus.send(frame_to_message(make(m)))
                 except (can.CanError, OSError) as e:
                     log.error("shut-down frame to %s not sent: %s", m.cfg.name, e)
-        self._drain_quietly(2 * len(self._motors), 0.05)
+                    continue
+                m.ledger.sent(_CLOSING, FEEDBACK)
+            self._settle(STOP_REPLY_WAIT_S)
         try:
             self.bus.set_filters(self._filters_before)
         except (can.CanError, OSError, NotImplementedError) as e:
@@ -280,11 +235,12 @@ class MotorUnitDriver(MotorUnitRequests):
             limit = m.cfg.torque_limit_nm
             torque = -limit if c.torque_nm < -limit else limit if c.torque_nm > limit else (
                 c.torque_nm)
-            frame = p.operation_control(m.cfg.can_id, m.cfg.ranges, velocity_rad_s=c.velocity_rad_s,
-                                        kd=c.kd_nm_s_rad, torque_nm=torque)
+            msg = m.message
+            msg.arbitration_id, msg.data = m.encoder.encode(c.velocity_rad_s, c.kd_nm_s_rad,
+                                                            torque)
             m.replied = m.late_data = False
             try:
-                send(frame_to_message(frame))
+                send(msg)
             except (can.CanError, OSError) as e:
                 self.stats.send_failures += 1
                 events.append(ev.SendFailed(m.cfg.name, m.cfg.can_id, str(e)))
@@ -318,8 +274,9 @@ class MotorUnitDriver(MotorUnitRequests):
         # the tick.
         overtime_frames = _MAX_OVERTIME_FRAMES
         recv = self.bus.recv
+        at_once = self._at_once
         while waiting:
-            remaining = deadline - time.perf_counter()
+            remaining = 0.0 if at_once else deadline - time.perf_counter()
             if remaining <= 0.0:
                 if not overtime_frames:
                     return
@@ -331,7 +288,7 @@ class MotorUnitDriver(MotorUnitRequests):
                 self._bus_error(ev.BusError(ev.BusErrorKind.RECEIVE_FAILED, str(e)), tick, events)
                 return
             if msg is None:
-                if remaining <= 0.0:
+                if remaining <= 0.0 or at_once:
                     return
                 continue  # an interface may come back empty before its timeout: read on
             if self._handle(msg, tick, events):

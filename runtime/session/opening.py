@@ -1,41 +1,36 @@
-"""`dwd run`: open the bus, start the motor-unit, and run the operator's console or a script.
+"""Opening a session: recorder, bus, motor-unit driver, robot, loop, session; closed in reverse.
 
-Everything that holds a resource is closed in reverse order whatever happens:
-on `quit`, Ctrl-C, SIGTERM, a refused script line or an exception in the
-loop, every module goes FREE, every motor gets zero torque and then stop, and
-the CAN log is closed whole. Exit codes: 0 quit or a finished script, 2 a
-refused or malformed script line (or bad arguments), 130 Ctrl-C, 143 SIGTERM,
-1 the control loop failed.
+`RunOptions` (from `dwd run`'s options, shared by the demo and the benches)
+and `open_session`, an ExitStack in resource order: whatever happens, every
+module goes FREE, every motor gets zero torque and then stop, and the CAN log
+is closed whole.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import signal
-import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from runtime.core.errors import ConfigError, DwdError
+from runtime.core.errors import ConfigError
 from runtime.core.notes import NoteSink
 from runtime.model.catalog import Catalog
 from runtime.motors.bus import open_bus
+from runtime.motors.bus_time import BITRATE, max_rate_hz
+from runtime.motors.config import MotorUnitConfig
 from runtime.motors.driver import MotorUnitDriver
 from runtime.recording import Recorder, timestamped_path
 from runtime.robot.attached import Settings
 from runtime.robot.robot import Robot
-from runtime.session.loop import ControlLoop
 from runtime.session.recording import SessionRecorder
 from runtime.session.session import Session
 
 DEFAULT_RATE_HZ = 500.0
 SIM_BUSES = ("sim", "sim-realtime")
-
-
-class Terminated(Exception):
-    """The process was asked to stop (SIGTERM)."""
+INPROC_BUSES = ("sim-inproc", "sim-inproc-realtime")  # the simulator in this process (tests)
+LOCKSTEP_BUSES = ("sim", "sim-inproc")
 
 
 @dataclass(frozen=True)
@@ -57,7 +52,8 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
                          "(socketcan:can0, pcan:PCAN_USBBUS1, slcan:/dev/ttyACM0)")
     ap.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
                     help=f"control rate (default {DEFAULT_RATE_HZ:g} Hz; one 1 Mbit/s bus "
-                         "carries at most about 780-950 four-motor ticks per second)")
+                         "carries about 850 four-motor ticks a second: a rate above what it "
+                         "carries for the motor-unit's motors is refused with the figure)")
     ap.add_argument("--can-log", type=Path, metavar="FILE",
                     help="write every CAN frame (.log candump, .blf, .asc)")
     ap.add_argument("--sim-config", type=Path, metavar="FILE",
@@ -75,11 +71,14 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
 def options_from(args: argparse.Namespace) -> RunOptions:
     if not 1.0 <= args.rate <= 2000.0:
         raise ConfigError(f"--rate {args.rate:g}: use 1..2000 Hz (500 is the default)")
-    sim = args.bus in SIM_BUSES
+    sim = args.bus in SIM_BUSES + INPROC_BUSES
     if args.sim_config is not None and not sim:
         raise ConfigError(f"--sim-config is for the simulator; --bus {args.bus} is hardware")
     if args.sim_config is not None and not args.sim_config.is_file():
         raise ConfigError(f"--sim-config {args.sim_config}: no such file")
+    unit = Catalog(args.generated).motor_unit().unit
+    assert unit is not None
+    check_bus_rate(args.rate, unit)  # the operator's rate (a lock-step study may go beyond)
     record = None if args.no_record else (args.record or timestamped_path("logs"))
     return RunOptions(args.bus, float(args.rate), args.can_log, args.sim_config,
                       args.generated, args.seed, record)
@@ -99,7 +98,7 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
     unit = unit_module.unit
     assert unit is not None
     period = 1.0 / opts.rate_hz
-    sim = opts.bus in SIM_BUSES
+    sim = opts.bus in SIM_BUSES + INPROC_BUSES
     extra = {}
     if sim:
         extra = {"plant": "mujoco", "generated": str(opts.generated), "tick_s": period,
@@ -120,17 +119,28 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
         driver.start()
         stack.callback(driver.close)
         robot = Robot(unit, period, settings)
-        loop = ControlLoop(driver, robot, opts.rate_hz, realtime=opts.bus != "sim",
-                           notes=lambda n: None)
-        session = Session(bus, driver, robot, loop, catalog, sinks, opts.seed)
+        session = Session(bus, driver, robot, catalog, sinks, rate_hz=opts.rate_hz,
+                          realtime=opts.bus not in LOCKSTEP_BUSES, seed=opts.seed)
         if rec is not None:
-            recorder = SessionRecorder(rec, session, truth_every=1 if opts.bus == "sim" else max(
-                1, round(opts.rate_hz / 100)))
+            recorder = SessionRecorder(rec, session, truth_every=1 if not session.loop.realtime
+                                       else max(1, round(opts.rate_hz / 100)))
             recorder.attach_to(session)
             session.recording = recorder
             stack.callback(recorder.close)
         stack.callback(session.close)
         yield session
+
+
+def check_bus_rate(rate_hz: float, unit: MotorUnitConfig) -> None:
+    """Refuse a rate one bus cannot carry: every motor's command and reply, every tick."""
+    typical_hz, worst_hz = max_rate_hz([(m.can_id, m.ranges) for m in unit.motors],
+                                       unit.host_id)
+    if rate_hz > typical_hz:
+        raise ConfigError(
+            f"--rate {rate_hz:g} Hz: one {BITRATE / 1e6:g} Mbit/s CAN bus carries at most "
+            f"{typical_hz:.0f} ticks a second for the motor-unit's {len(unit.motors)} motors "
+            f"(a command and its reply each, with bit stuffing; {worst_hz:.0f} at the worst "
+            f"stuffing); use --rate {int(typical_hz // 50 * 50)} or less")
 
 
 def _open_recorder(opts: RunOptions) -> Recorder | None:
@@ -139,20 +149,7 @@ def _open_recorder(opts: RunOptions) -> Recorder | None:
     opts.record.parent.mkdir(parents=True, exist_ok=True)
     # lock-step: simulated time may wait for the writer; real time: the loop never waits
     return Recorder.open(opts.record, recording_name=opts.record.stem,
-                         wait_when_behind=opts.bus == "sim")
-
-
-@contextlib.contextmanager
-def terminate_on_sigterm() -> Iterator[None]:
-    """SIGTERM raises `Terminated` in the main thread, so the same clean-up as Ctrl-C runs."""
-    def handler(signum: int, frame: object) -> None:
-        raise Terminated
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+                         wait_when_behind=opts.bus in LOCKSTEP_BUSES)
 
 
 def recording_lines(opts: RunOptions, done: bool) -> str | None:
@@ -164,39 +161,3 @@ def recording_lines(opts: RunOptions, done: bool) -> str | None:
     return f"recorded {opts.record}; open it with: dwd view {opts.record}"
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="dwd run",
-        description="The operator's program: attach modules, calibrate, control, detach. "
-                    "Without --script, an interactive console (type help).",
-        epilog="example: dwd run --bus sim-realtime, then: attach rigid_arm; wait engaged "
-               "rigid_arm; calibrate rigid_arm; wait settled rigid_arm; control rigid_arm; "
-               "target 0.3 0.2")
-    add_run_arguments(ap)
-    ap.add_argument("--script", type=Path, metavar="FILE",
-                    help="run these commands (one a line, # comments) instead of the console")
-    args = ap.parse_args(argv)
-    from runtime.operator.console import run_console
-    from runtime.operator.script import run_script
-
-    try:
-        opts = options_from(args)
-        if args.script is not None and not args.script.is_file():
-            raise ConfigError(f"--script {args.script}: no such file")
-        with terminate_on_sigterm():
-            if args.script is not None:
-                return run_script(opts, args.script)
-            return run_console(opts)
-    except Terminated:
-        print("dwd run: terminated; every module FREE, motors stopped", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print("dwd run: interrupted; every module FREE, motors stopped", file=sys.stderr)
-        return 130
-    except DwdError as exc:
-        print(f"dwd run: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # the loop raised: the session has freed and stopped everything
-        print(f"dwd run: the control loop failed: {exc!r}; every module FREE, motors stopped",
-              file=sys.stderr)
-        return 1
