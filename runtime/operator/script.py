@@ -14,9 +14,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from runtime.core.errors import DwdError
-from runtime.core.notes import NoteSink
-from runtime.operator.commands import Quit, execute
-from runtime.session.opening import RunOptions, open_session, print_note, recording_lines
+from runtime.core.notes import Note, NoteSink, for_the_screen
+from runtime.operator.commands import Quit, Watch, execute
+from runtime.session.opening import RunOptions, open_session, recording_lines
 from runtime.session.session import Session
 
 
@@ -48,6 +48,9 @@ def run_lines(session: Session, path: Path, lines: list[tuple[int, str]],
             reply = execute(session, line)
         except Quit:
             return False
+        except Watch:
+            raise ScriptFailed(f"{path}:{number}: watch is for the console; a script uses "
+                               "status (or wait)") from None
         except DwdError as exc:
             raise ScriptFailed(f"{path}:{number}: {exc}") from None
         if reply:
@@ -55,6 +58,18 @@ def run_lines(session: Session, path: Path, lines: list[tuple[int, str]],
         if after_line is not None:
             after_line(number, line, reply)
     return True
+
+
+def print_note(n: Note) -> None:
+    """A note on stdout, except the script's own lines and refusals: those are echoed as
+    `FILE:LINE> command` and `FILE:LINE: reason` (the text log keeps the notes)."""
+    if for_the_screen(n):
+        print(n.line(), flush=True)
+
+
+def _said(failure: BaseException) -> str:
+    """An operator's error (the robot's side died) as its line; a bug as its repr."""
+    return str(failure) if isinstance(failure, DwdError) else repr(failure)
 
 
 def run_script(opts: RunOptions, path: Path, sinks: list[NoteSink] | None = None) -> int:
@@ -79,15 +94,16 @@ def _run(opts: RunOptions, path: Path, lines: list[tuple[int, str]],
             try:
                 run_lines(session, path, lines, echo=lambda s: print(s, flush=True))
             except ScriptFailed as exc:
-                print(exc, file=sys.stderr)
                 session.close(reason="script failed")
                 if session.failure is not None:  # the line failed because the loop had died
-                    print(f"dwd run: the control loop failed: {session.failure!r}",
+                    print(f"dwd run: the control loop failed: {_said(session.failure)}",
                           file=sys.stderr)
                     return 1
+                print(exc, file=sys.stderr)
                 return 2
             if session.failure is not None:
-                print(f"dwd run: the control loop failed: {session.failure}", file=sys.stderr)
+                print(f"dwd run: the control loop failed: {_said(session.failure)}",
+                      file=sys.stderr)
                 return 1
     except ScriptFailed as exc:
         print(exc, file=sys.stderr)
