@@ -194,7 +194,6 @@ def test_the_cycle_finder_finds_a_cycle():
 #: leaves their split to it: splitting here would turn its edits into conflicts). The test
 #: fails as soon as one of them is under the limit, so the list can only shrink.
 IN_FLIGHT = {"dwd_sim/can_interface.py": "SimBus through python-can's _recv_internal",
-             "runtime/recording/recorder.py": "the recording branch",
              "dwd_sim/mujoco_plant.py": "the simulated assembly branch"}
 
 
