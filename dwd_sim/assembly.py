@@ -31,9 +31,8 @@ A motor is a general actuator on its rotor: the firmware's MIT law as
 the firmware's torque: MuJoCo evaluates it every physics step and integrates
 its damping implicitly (`plant.MitLaw`).
 
-The fragment's ideal tension motors and its tendons are left out: the wire
-tendon runs through the same routing sites, so the module's H(q) is the wire
-tendon's length minus its spool segment (`spool_offset_m + x`, exactly).
+The fragment's ideal tension motors and tendons are left out (the wire tendon runs through
+the same sites: H is its length minus `spool_offset_m + x`); the fragments are as built.
 """
 
 from __future__ import annotations
@@ -46,6 +45,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from dwd_sim.as_built import perturb_fragment
 from dwd_sim.sim_config import SimConfig
 from runtime.errors import ConfigError, StaleModuleError
 
@@ -134,12 +134,13 @@ class Layout:
         return next(p for p in self.paths if p.name == name)
 
 
-def rest_model(module: ModuleFiles) -> tuple[mujoco.MjModel, mujoco.MjData]:
-    """The fragment alone at qpos0: routing-site positions in its base frame, tendon lengths.
+def rest_model(module: ModuleFiles, cfg: SimConfig | None = None
+               ) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The fragment alone at qpos0, as built for `cfg`: routing sites in its base frame.
 
     `mj_fwdPosition`, not `mj_kinematics`: the latter leaves every tendon length at 0.
     """
-    model = mujoco.MjModel.from_xml_path(str(module.xml))
+    model = perturb_fragment(mujoco.MjSpec.from_file(str(module.xml)), module.name, cfg).compile()
     data = mujoco.MjData(model)
     mujoco.mj_fwdPosition(model, data)
     return model, data
@@ -155,7 +156,7 @@ def _fragment(module: ModuleFiles, cfg: SimConfig | None = None) -> mujoco.MjSpe
     their stops under a stiff wire (a finger preloaded by its band sinks 0.006
     rad into its stop at this one).
     """
-    child = mujoco.MjSpec.from_file(str(module.xml))
+    child = perturb_fragment(mujoco.MjSpec.from_file(str(module.xml)), module.name, cfg)
     for element in [*child.actuators, *child.tendons]:
         child.delete(element)
     if cfg is not None and module.name in cfg.enforce_assumed:
@@ -326,7 +327,7 @@ def compose(cfg: SimConfig, motor_unit: ModuleFiles, arm: ModuleFiles | None,
 def _attach_arm(spec, cfg, radius, unit, detacher, arm, slot_motor, layout) -> None:
     if arm.kind != "arm":
         raise ConfigError(f"{arm.name} is a {arm.kind}, not an arm")
-    rest, rest_data = rest_model(arm)
+    rest, rest_data = rest_model(arm, cfg)
     spec.attach(_fragment(arm, cfg), prefix=ARM, site=detacher)
     for wire in arm.params["wires"]:
         slot = int(wire["slot"])
@@ -366,7 +367,7 @@ def _motor_coupling(spec, cfg, radius, layout: Layout, slot_motor: dict, slot: i
 def _attach_ee(spec, cfg, radius, ee: ModuleFiles, layout: Layout) -> None:
     if ee.kind != "end_effector":
         raise ConfigError(f"{ee.name} is a {ee.kind}, not an end-effector")
-    rest, rest_data = rest_model(ee)
+    rest, rest_data = rest_model(ee, cfg)
     spec.attach(_fragment(ee, cfg), prefix=EE, site=spec.site(ARM + "ee_mount"))
     (wire,) = ee.params["wires"]
     wraps = _wire_path(rest, wire["name"])

@@ -33,6 +33,7 @@ from pathlib import Path
 import can
 import numpy as np
 
+from dwd_sim import as_built
 from dwd_sim.assembly import ModuleFiles
 from dwd_sim.can_interface import SimUnit
 from dwd_sim.mujoco_plant import MujocoPlant, plant_factory
@@ -151,8 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim-config", type=Path, help="sim YAML overriding the defaults key by key")
     ap.add_argument("--generated", type=Path, default=Path("generated"),
                     help="generated modules folder (default: generated)")
+    as_built.add_arguments(ap)
     args = ap.parse_args(argv)
-    cfg = SimConfig.load(args.sim_config)
+    cfg = SimConfig.load(args.sim_config, as_built.chosen(args))
     results = {f"{arm}+{ee}": run(arm, ee, args.seconds, cfg, args.generated)
                for arm, ee in assemblies(args.generated)}
     if args.json:

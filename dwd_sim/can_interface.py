@@ -81,8 +81,8 @@ def register_plant(channel: str, factory: PlantFactory | None) -> None:
         _PLANTS[channel] = factory
 
 
-def _factory(plant: str | None, sim_config: Any, generated: str,
-             channel: str) -> PlantFactory | None:
+def _factory(plant: str | None, sim_config: Any, generated: str, channel: str,
+             as_built: int | str | None = None, seed: int | None = None) -> PlantFactory | None:
     """The plant factory a bus asked for by name (None: the unit's default, SimpleLoad)."""
     if plant is None:
         return _PLANTS.get(channel)
@@ -91,7 +91,8 @@ def _factory(plant: str | None, sim_config: Any, generated: str,
     if plant == "mujoco":
         from dwd_sim.mujoco_plant import plant_factory  # mujoco only when asked for
 
-        return plant_factory(config=sim_config, generated=generated)
+        return plant_factory(config=sim_config, generated=generated, as_built=as_built,
+                             run_seed=seed)
     raise ValueError(f"dwd-sim plant must be 'mujoco' or 'simple', got {plant!r}")
 
 
@@ -261,6 +262,7 @@ class SimBus(can.BusABC):
         plant_factory: PlantFactory | None = None,
         plant: str | None = None,
         sim_config: Any = None,
+        as_built: int | str | None = None,
         generated: str = "generated",
         velocity_noise_rad_s: float | None = None,
         receive_own_messages: bool = False,
@@ -269,7 +271,7 @@ class SimBus(can.BusABC):
         if clock not in CLOCKS:
             raise ValueError(f"dwd-sim clock must be one of {CLOCKS}, got {clock!r}")
         if plant_factory is None:
-            plant_factory = _factory(plant, sim_config, generated, str(channel))
+            plant_factory = _factory(plant, sim_config, generated, str(channel), as_built, seed)
         self.channel_name = str(channel)
         self.clock = clock
         #: real-time clock only: how far simulated time trails the wall clock now, and the

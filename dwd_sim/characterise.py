@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dwd_sim import measure
+from dwd_sim import as_built, measure
 from dwd_sim.assembly import ModuleFiles
 from dwd_sim.bench_sim import assemblies, generated_modules
 from dwd_sim.bench_sim import run as bench_run
@@ -75,8 +75,8 @@ def characterise(cfg: SimConfig, generated: Path) -> dict:
             key = f"{module}/{wire['name']}"
             travel[key] = round(measure.feature_travel_mm(cfg, generated, module, w, arm)[0], 4)
             s = measure.wire_stretch(cfg, generated, module, w, arm=arm)
-            stretch[key] = (None if cfg.wire.axial_stiffness_n is None else
-                            round(s.ratio(cfg.wire.axial_stiffness_n, outside), 4))
+            stretch[key] = (None if cfg.wire.axial_stiffness_n is None else round(s.ratio(
+                cfg.wire.axial_stiffness_n * as_built.ea_scale(cfg, key), outside), 4))
     bench_arm, bench_wire = _stop_arm(generated, arms)
     band = {f"ramp_{int(c)}s": round(measure.friction_band_n(cfg, generated, bench_arm,
                                                              bench_wire, c), 2)
@@ -94,7 +94,10 @@ def characterise(cfg: SimConfig, generated: Path) -> dict:
     rtf = {f"{a}+{e}": bench_run(a, e, 2.0, cfg, generated)["realtime_factor"] for a, e in pairs}
     cost = {f"{a}+{e}": _truth_cost_us(cfg, generated, a, e) for a, e in pairs}
     bench_wire_name = ModuleFiles.read(generated, bench_arm).params["wires"][bench_wire]["name"]
+    fragments = {m: ModuleFiles.read(generated, m).xml for m, _ in carried}
     return {
+        "as_built": as_built.describe(cfg, ModuleFiles.read(generated, "motor_unit").params,
+                                      fragments),
         "feature_travel_mm_at_450n": max(travel.values()),
         "feature_travel_mm_by_path": travel,
         "wire_stretch_ratio": stretch,
@@ -113,6 +116,7 @@ def characterise(cfg: SimConfig, generated: Path) -> dict:
 
 
 def _print(r: dict) -> None:
+    _print_as_built(r["as_built"])
     print(f"feature travel at 450 N: max {r['feature_travel_mm_at_450n']:.4f} mm "
           f"(target < 0.5 mm + play; play {r['backlash_rad']['motor_arm']} rad)")
     for key, value in r["feature_travel_mm_by_path"].items():
@@ -138,6 +142,29 @@ def _print(r: dict) -> None:
               f"{cost['truth']:.1f} us per call, points {cost['points']:.1f} us")
 
 
+def _print_as_built(b: dict | None) -> None:
+    if b is None:
+        print("the exact model: the simulated robot is its description (--exact-model)")
+        return
+    print(f"as built, robot {b['seed']} (the estimator knows none of it): feedback latency "
+          f"{1e3 * b['feedback_latency_s']:.2f} ms, radius growth "
+          f"{b['radius_growth_m_per_rad']:.3g} m/rad")
+    print("  winding radius mm: " + ", ".join(f"{p} {1e3 * v:.3f}" for p, v in
+                                             b["winding_radius_m"].items()))
+    print("  friction × the description's: WDU " + ", ".join(
+        f"{p} {v:.2f}" for p, v in b["wdu_friction_scale"].items()) + "; gearbox " + ", ".join(
+        f"{m} {v:.2f}" for m, v in b["gearbox_friction_scale"].items()))
+    for module, m in b["modules"].items():
+        shifts = [abs(x) for v in m["routing_point_shift_mm"].values() for x in v]
+        print(f"  {module}: wire EA N " + ", ".join(f"{w} {v}" for w, v in m["wire_ea_n"].items())
+              + "; length at attach mm " + ", ".join(
+                  f"{w} {v:+.2f}" for w, v in m["wire_length_offset_mm"].items()))
+        print(f"    routing points moved up to {max(shifts, default=0):.2f} mm per axis; joints "
+              "offset " + ", ".join(f"{j} {v:+.4g}" for j, v in m["joint_offset"].items())
+              + "; links " + ", ".join(f"{k} ×{v['length_scale']:.4f} length ×"
+                                      f"{v['mass_scale']:.3f} mass" for k, v in m["link"].items()))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="dwd sim characterise",
                                  description="Measure the simulated robot's physics as on a test "
@@ -146,8 +173,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sim-config", type=Path, help="sim YAML overriding the defaults key by key")
     ap.add_argument("--generated", type=Path, default=Path("generated"),
                     help="generated modules folder (default: generated)")
+    as_built.add_arguments(ap)
     args = ap.parse_args(argv)
-    cfg = SimConfig.load(args.sim_config)
+    cfg = SimConfig.load(args.sim_config, as_built.chosen(args))
     result = characterise(cfg, args.generated)
     if args.json:
         print(json.dumps(result, indent=1))

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from dwd_sim.as_built import radius_m
 from dwd_sim.assembly import OPEN_BAND_M, Layout
 from dwd_sim.engagement import Feature, pulley_angle, winding_polycoef
 from dwd_sim.sim_config import SimConfig
@@ -45,8 +46,9 @@ class Band:
 class Couplings:
     """Every coupling's feature and, once engaged, its band."""
 
-    def __init__(self, cfg: SimConfig, radius_m: float, rng: np.random.Generator) -> None:
-        self.cfg, self.radius_m, self.rng = cfg, radius_m, rng
+    def __init__(self, cfg: SimConfig, radius: float, rng: np.random.Generator) -> None:
+        self.cfg, self.rng = cfg, rng
+        self.radius_m = radius  # the description's; each path's as built: as_built.radius_m
         self.features: dict[str, Feature] = {}
         self.bands: dict[str, Band] = {}
         self.all_engaged = False
@@ -85,7 +87,7 @@ class Couplings:
         x, xd = data.qpos[spool.qposadr[0]], data.qvel[spool.dofadr[0]]
         j = model.joint(drive)
         q, qd = data.qpos[j.qposadr[0]], data.qvel[j.dofadr[0]]
-        r, g = self.radius_m, self.cfg.wire.growth_m_per_rad
+        r, g = radius_m(self.cfg, self.radius_m, path), self.cfg.wire.growth_m_per_rad
         if kind == "motor_arm":
             sign = layout.signs[drive.removeprefix("rotor_")]
             phi = pulley_angle(r, g, x)
@@ -129,11 +131,13 @@ class Couplings:
         q = float(data.qpos[model.joint(drive).qposadr[0]])
         if kind == "motor_arm":
             sign = layout.signs[drive.removeprefix("rotor_")]
-            coef = winding_polycoef(self.radius_m, self.cfg.wire.growth_m_per_rad, sign, q, x)
+            coef = winding_polycoef(radius_m(self.cfg, self.radius_m, path),
+                                    self.cfg.wire.growth_m_per_rad, sign, q, x)
             at, play = 0.0, self.cfg.motor_arm.backlash_rad * abs(coef[1] + 2 * coef[2] * q)
         else:
             coef = (0.0, 0.0, 0.0)
-            at, play = x - q, self.cfg.arm_ee.backlash_rad * self.radius_m
+            at, play = x - q, self.cfg.arm_ee.backlash_rad * radius_m(self.cfg, self.radius_m,
+                                                                        path)
         lo, hi = (at, at + play) if rate_rad_s >= 0.0 else (at - play, at)
         self.bands[name] = Band(kind, lo, hi, coef)
         self._apply(model, data, layout)

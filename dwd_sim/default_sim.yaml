@@ -85,3 +85,29 @@ objects:                      # placed where the gripper's grasp site is at the 
     mass_kg: 0.03
     friction: 0.8
     at: {rigid_arm: {shoulder: 0.35, elbow: -0.35}, continuum_arm: {pitch: 0.05, yaw: 0.0, extension: 0.0}}
+
+as_built:                     # the robot as built (dwd_sim/as_built.py): the plant drawn away from its
+                              # description, within these tolerances (uniform in ± each, or in the range),
+                              # fixed by the seed; the estimator knows none of it. `--as-built SEED` picks
+                              # another robot; `--exact-model` (or `as_built: none`) is the description
+                              # itself, for studies only: no published figure is a matched-model one.
+  seed: 0
+  routing_point_m: 0.0015     # [C] per axis, every routing point and the winding point (the wire's first
+                              #     point at the detacher): a printed part's hole ±0.3 mm, and the wire
+                              #     bears on either side of its 2-3 mm guide hole or relay pulley
+  link_length: 0.01           # [C] each link's offset from its parent: 2.5 mm on the 0.25 m link, printed
+                              #     and screwed parts stacked up
+  joint_offset: 0.01          # [C] both stops of each joint turned together by this share of its range
+                              #     (0.9° on the rigid arm's shoulder): where the stop block sits on the
+                              #     shaft, so the calibration pose is off by as much
+  winding_radius: 0.02        # [C] each pulley: ±0.3 mm on the 16 mm radius, its machining and how the
+                              #     first layer of the 1 mm wire beds in (the paper models it as fixed)
+  radius_growth: 0.1          # [C] 9-11 wraps per layer on the 10 mm pulley [P]: the growth per radian
+  mass: 0.15                  # [C] each link's mass (and inertia): infill, screws and cables the CAD lacks
+  com: 0.15                   # [C] each centre of mass, per axis, by this share of its distance from the joint
+  wire_ea: 0.30               # [C][V] each wire's EA: the modulus spread of Vectran datasheets and a braid's
+                              #     bedding-in (softer until it has been loaded: constructional stretch)
+  wire_length_m: 0.002        # [C] each wire tied ±2 mm off its length at attach (hand-tied knots): the slack
+  friction_scale: [1.0, 2.0]  # [P][C] × each Wire Detach Unit's band (±16 N measured on one unit [P]) and
+                              #     each gearbox's dry friction: another unit's bearings, wear, lubricant
+  feedback_latency_s: [0.0005, 0.002]  # [C] the motors' sampling-to-reply latency: firmware, filtering

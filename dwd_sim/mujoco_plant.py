@@ -38,13 +38,14 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from dwd_sim import as_built
 from dwd_sim.assembly import ARM, EE, Layout, ModuleFiles, compose
 from dwd_sim.can_interface import register_plant
 from dwd_sim.couplings import Couplings
 from dwd_sim.plant import MitLaw, PlantFactory
 from dwd_sim.plant_faults import PlantFaults
 from dwd_sim.scene import place_objects
-from dwd_sim.sim_config import SimConfig
+from dwd_sim.sim_config import SimConfig, as_built_robot
 from dwd_sim.truth import Truth, TruthIndex
 from dwd_sim.wire_paths import WirePaths
 from runtime.errors import ConfigError, RefusedCommand
@@ -60,6 +61,7 @@ class MujocoPlant:
 
     def __init__(self, cfg: SimConfig, motor_unit: ModuleFiles, generated: Path,
                  order: np.ndarray, rng: np.random.Generator) -> None:
+        cfg = as_built.effective(cfg)  # the robot as built: its latency and radius growth
         self.cfg, self.motor_unit, self.generated, self.rng = cfg, motor_unit, generated, rng
         self._order = order  # motor_ids index -> manifest motor index
         n = len(order)
@@ -300,7 +302,9 @@ class MujocoPlant:
         free = {}
         for k, i in enumerate(paths.wired):  # a fresh wire hangs a little slack
             name = paths.names[i]
-            free[name] = self._free.get(name, float(length[k]) + self.cfg.wire.slack_at_attach_m)
+            free[name] = self._free.get(name, float(length[k]) + self.cfg.wire.slack_at_attach_m
+                                        + as_built.length_offset_m(self.cfg, as_built.wire_name(
+                                            layout, paths.module_wire[k])))
         self._free = free
         paths.set_free(model, np.array([free[paths.names[i]] for i in paths.wired]))
         self.couplings.sync(model, data, layout)
@@ -412,9 +416,16 @@ def _copy_state(m0: mujoco.MjModel, d0: mujoco.MjData, m1: mujoco.MjModel,
 
 def plant_factory(*, arm: str | None = None, end_effector: str | None = None,
                   config: SimConfig | str | Path | None = None,
-                  generated: str | Path = "generated") -> PlantFactory:
-    """A `PlantFactory` for `SimBus(plant_factory=...)`: this assembly, this sim config."""
-    cfg = config if isinstance(config, SimConfig) else SimConfig.load(config)
+                  generated: str | Path = "generated",
+                  as_built: int | str | None = None,
+                  run_seed: int | None = None) -> PlantFactory:
+    """A `PlantFactory` for `SimBus(plant_factory=...)`: this assembly, this sim config.
+
+    `as_built`: a robot seed, "none" (the exact model) or None (the config's choice, else
+    `run_seed`'s robot: `SimConfig.load`).
+    """
+    cfg = (as_built_robot(config, as_built) if isinstance(config, SimConfig)
+           else SimConfig.load(config, as_built, run_seed))
 
     def make(motor_ids: tuple[int, ...], rng: np.random.Generator) -> MujocoPlant:
         return MujocoPlant.create(cfg, generated, motor_ids, rng, arm=arm,

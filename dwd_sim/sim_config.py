@@ -8,6 +8,7 @@ because a typo that silently keeps the default would make a run lie.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -16,6 +17,7 @@ from typing import Any
 
 import yaml
 
+from dwd_sim.as_built import AsBuiltSpec, parse_as_built
 from runtime.errors import ConfigError
 
 DEFAULT_FILE = Path(__file__).with_name("default_sim.yaml")
@@ -103,16 +105,46 @@ class SimConfig:
     objects: tuple[ObjectSim, ...]
     replace_objects_on_attach: bool
     enforce_assumed: tuple[str, ...] = ()  # modules whose `assumed` couplings the plant enforces
+    as_built: AsBuiltSpec | None = None  # the robot as built (dwd_sim.as_built); None: exact
 
     @classmethod
-    def load(cls, override: str | Path | Mapping | None = None) -> SimConfig:
-        """The defaults, with `override` (a YAML file or a mapping) merged over them key by key."""
+    def load(cls, override: str | Path | Mapping | None = None,
+             as_built: int | str | None = None, run_seed: int | None = None) -> SimConfig:
+        """The defaults, with `override` (a YAML file or a mapping) merged over them key by key.
+
+        `as_built`: a robot seed (`--as-built SEED`), "none" (`--exact-model`), or None:
+        the override's `as_built.seed` if it names one, else `run_seed` (a run's `--seed`:
+        robot N for seed N) if given, else the default file's (0).
+        """
         raw = _read(DEFAULT_FILE)
+        extra: Any = {}
         if override is not None:
             extra = override if isinstance(override, Mapping) else _read(Path(override))
             where = "sim config" if isinstance(override, Mapping) else str(override)
             raw = merge(raw, extra, where)
+        named = not isinstance(extra.get("as_built", {}), Mapping) or "seed" in extra.get(
+            "as_built", {})
+        if as_built is None and run_seed is not None and not named:
+            as_built = run_seed
+        if as_built is not None:
+            section = raw.get("as_built")
+            base = section if isinstance(section, Mapping) else _read(DEFAULT_FILE)["as_built"]
+            raw["as_built"] = "none" if as_built == "none" else {**base, "seed": int(as_built)}
         return _build(raw)
+
+
+def as_built_robot(cfg: SimConfig, which: int | str | None) -> SimConfig:
+    """`cfg` with another robot: a seed, "none" (the exact model) or None (unchanged)."""
+    if which is None:
+        return cfg
+    if cfg.as_built is not None and cfg.as_built.applied:
+        raise ValueError("as_built_robot: this config is a plant's own (as built already)")
+    if which == "none":
+        return dataclasses.replace(cfg, as_built=None)
+    spec = cfg.as_built or SimConfig.load().as_built
+    assert spec is not None  # the default file builds seed 0
+    return dataclasses.replace(cfg, as_built=dataclasses.replace(spec, seed=int(which),
+                                                                 applied=False))
 
 
 def _read(path: Path) -> dict:
@@ -257,7 +289,7 @@ def _build(raw: dict) -> SimConfig:
     return SimConfig(timestep, steps * timestep, integrator,
                      ph.choice("cone", ("pyramidal", "elliptic")), ph.pos("mount_height_m"),
                      motor, wire, wdu, features[0], features[1], objects, replace,
-                     tuple(enforce))
+                     tuple(enforce), parse_as_built(raw.get("as_built")))
 
 
 def _required(value: float | None) -> float:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from dwd_sim.as_built import ea_scale, friction_scale, wire_name
 from dwd_sim.assembly import Layout
 from dwd_sim.couplings import Couplings
 from dwd_sim.sim_config import SimConfig
@@ -46,6 +47,10 @@ class WirePaths:
         self.offset = np.array([paths[i].spool_offset_m for i in self.wired])
         self.outside = np.array([paths[i].outside_length_m for i in self.wired])
         self.module_wire = tuple(paths[i].module_wire for i in self.wired)
+        # as built (dwd_sim.as_built): each wire's EA, each unit's and gearbox's friction
+        ea = cfg.wire.axial_stiffness_n or 0.0
+        self.ea_n = [ea * ea_scale(cfg, wire_name(layout, w)) for w in self.module_wire]
+        self._fric_scale = [friction_scale(cfg, f"wdu/{n}") for n in self.names]
         self.bowden = next((i for i, p in enumerate(paths) if p.wire is None), None)
         self.ee = self.index.get("ee")
         self.free_m = np.zeros(len(self.wired))  # the wire's unstretched extent of `L`
@@ -54,8 +59,10 @@ class WirePaths:
         self._routes: tuple[int, list[tuple[int, int, float, float]]] | None = None
         rotor_dofs = {int(model.jnt_dofadr[model.joint(f"rotor_{m}").id]) for m in layout.motors}
         self._fric_dofs = sorted(set(self.spool_v.tolist()) | rotor_dofs)
-        self._fric_base = [cfg.motor.coulomb_nm if d in rotor_dofs else 0.0
-                           for d in self._fric_dofs]
+        gearbox = {int(model.jnt_dofadr[model.joint(f"rotor_{m}").id]):
+                   cfg.motor.coulomb_nm * friction_scale(cfg, f"gearbox/{m}")
+                   for m in layout.motors}
+        self._fric_base = [gearbox.get(d, 0.0) for d in self._fric_dofs]
         # views into MuJoCo's arrays and plain-int indices: the hot loops below touch a handful
         # of entries, where Python floats beat numpy's per-call overhead
         self._frictionloss = model.dof_frictionloss
@@ -120,10 +127,10 @@ class WirePaths:
         """k = EA / free length at the present pose, as `-k (L - free) - k·t·L̇`."""
         if self.rigid:
             return
-        ea, loss = self.cfg.wire.axial_stiffness_n, self.cfg.wire.loss_time_s
+        ea, loss = self.ea_n, self.cfg.wire.loss_time_s
         length, qpos, prm, free = data.ten_length, data.qpos, self._biasprm, self.free_m
         for k, (t, a, q, offset, outside) in enumerate(self._hot):
-            stiffness = ea / (outside + length[t] - offset - qpos[q])
+            stiffness = ea[k] / (outside + length[t] - offset - qpos[q])
             prm[a, 0] = stiffness * free[k]
             prm[a, 1] = -stiffness
             prm[a, 2] = -stiffness * loss
@@ -135,8 +142,9 @@ class WirePaths:
             self._routes = self._route(model, couplings, layout)
         f0, mu = self.cfg.wdu.friction_n, self.cfg.wdu.friction_per_tension
         qpos, total = data.qpos, list(self._fric_base)
-        for (where, q, c1, c2), t in zip(self._routes[1], tension, strict=True):
-            f = f0 + mu * t
+        for (where, q, c1, c2), t, scale in zip(self._routes[1], tension, self._fric_scale,
+                                                strict=True):
+            f = (f0 + mu * t) * scale
             if q >= 0:  # locked to a rotor: a torque through the winding radius now
                 f *= abs(c1 + 2.0 * c2 * qpos[q])
             total[where] += f

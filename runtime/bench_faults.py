@@ -21,6 +21,7 @@ from runtime.catalog import Catalog
 from runtime.errors import ConfigError, DwdError
 from runtime.fault_scenarios import SCENARIOS
 from runtime.fault_suite import MAX_TICKS_TO_FREE, Outcome, run_scenario
+from runtime.run import add_as_built_arguments, as_built_from
 
 PREFERRED = ("rigid_arm", "parallel_gripper")  # the paper's first pair, the quickest set-up
 
@@ -66,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--generated", type=Path, default=Path("generated"))
     ap.add_argument("--rate", type=float, default=500.0, metavar="HZ")
     ap.add_argument("--seed", type=int, default=0)
+    add_as_built_arguments(ap)
     args = ap.parse_args(argv)
     try:
         arm, ee = default_modules(args.generated)
@@ -75,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         for sc in chosen:
             t0 = time.perf_counter()
             o = run_scenario(sc, arm, ee, generated=args.generated, seed=args.seed,
-                             rate_hz=args.rate)
+                             rate_hz=args.rate, as_built=as_built_from(args))
             if not args.json:
                 print(f"  {sc.name}: {'survived' if o.survived else 'FAILED'} "
                       f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)

@@ -26,7 +26,7 @@ from runtime.catalog import Catalog
 from runtime.commands import execute
 from runtime.errors import DwdError
 from runtime.recording import Recorder
-from runtime.run import RunOptions, open_session
+from runtime.run import RunOptions, add_as_built_arguments, as_built_from, open_session
 from runtime.session_recording import SessionRecorder
 
 RATES_HZ = (500.0, 1000.0)
@@ -59,9 +59,11 @@ def _measure(s: Any, seconds: float, arm: str, ee: str, poses: list) -> dict:
 
 
 def run_rate(rate_hz: float, seconds: float, generated: Path, arm: str, ee: str,
-             log: bool, record_dir: Path | None) -> list[dict]:
+             log: bool, record_dir: Path | None, as_built: int | str | None = None
+             ) -> list[dict]:
     """One set-up at `rate_hz`, measured without recording, then (record_dir) with it."""
-    opts = RunOptions(bus="sim-realtime", rate_hz=rate_hz, generated=generated)
+    opts = RunOptions(bus="sim-realtime", rate_hz=rate_hz, generated=generated,
+                      as_built=as_built)
     runs = []
     with open_session(opts, []) as s:
         s.start_thread()
@@ -104,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--generated", type=Path, default=Path("generated"))
     ap.add_argument("--no-record", action="store_true",
                     help="skip the second measurement with the session recorded")
+    add_as_built_arguments(ap)
     args = ap.parse_args(argv)
     try:
         rates = [float(r) for r in args.rates.split(",")]
@@ -117,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="dwd-bench-loop-") as tmp:
         record_dir = None if args.no_record else Path(tmp)
         runs = [run for r in rates for run in run_rate(r, args.seconds, args.generated, arm,
-                                                        ee, not args.json, record_dir)]
+                                                        ee, not args.json, record_dir,
+                                                        as_built_from(args))]
     if args.json:
         print(json.dumps({"modules": [arm, ee], "runs": runs}, indent=1))
         return 0

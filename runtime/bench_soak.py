@@ -28,7 +28,7 @@ from pathlib import Path
 from runtime.errors import DwdError
 from runtime.fault_readback import read_back
 from runtime.fault_suite import fault_sim_config
-from runtime.run import RunOptions, open_session
+from runtime.run import RunOptions, add_as_built_arguments, as_built_from, open_session
 from runtime.soak import Soak, read_lines
 
 SCENARIO = "paper_demo.dwd"
@@ -49,7 +49,7 @@ def open_files() -> int:
 
 
 def soak(minutes: float, every_s: float, seed: int, generated: Path, rrd: Path,
-         progress=None) -> dict:
+         progress=None, as_built: int | str | None = None) -> dict:
     with resources.as_file(resources.files("runtime.scenarios") / SCENARIO) as script:
         lines = read_lines(Path(script))
     figures: dict = {"minutes": minutes, "every_s": every_s, "seed": seed}
@@ -58,7 +58,7 @@ def soak(minutes: float, every_s: float, seed: int, generated: Path, rrd: Path,
     warm: dict = {}
     wall0 = time.perf_counter()
     opts = RunOptions(bus="sim", generated=generated, seed=seed, record=rrd,
-                      sim_config=fault_sim_config())
+                      sim_config=fault_sim_config(), as_built=as_built)
     with open_session(opts, []) as s:
         def count(t_s: float, result: object) -> None:
             observed[0] += 1
@@ -133,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--record", type=Path, metavar="FILE.rrd",
                     help="keep the recording there (default: a temporary file, deleted)")
     ap.add_argument("--json", action="store_true")
+    add_as_built_arguments(ap)
     args = ap.parse_args(argv)
     if not 0.0 < args.minutes <= 24 * 60 or not args.every > 0.0:
         print("dwd bench soak: --minutes must be in (0, 1440] and --every > 0",
@@ -142,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with tempfile.TemporaryDirectory(prefix="dwd-soak-") as tmp:
             rrd = args.record or Path(tmp) / "soak.rrd"
-            f = soak(args.minutes, args.every, args.seed, args.generated, rrd, progress)
+            f = soak(args.minutes, args.every, args.seed, args.generated, rrd, progress,
+                     as_built_from(args))
     except DwdError as exc:
         print(f"dwd bench soak: {exc}", file=sys.stderr)
         return 2

@@ -49,6 +49,12 @@ def _arguments() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0, help="simulator and random-target seed")
     ap.add_argument("--sim-config", type=Path, help="simulator settings (e.g. a realism term "
                                                     "switched off: studies/model_errors/)")
+    robot = ap.add_mutually_exclusive_group()
+    robot.add_argument("--as-built", metavar="SEEDS",
+                       help="the simulated robot(s) as built: a seed, or several (0,1,2 or 0-4: "
+                            "a sweep, every seed × rate × arm a job; default: the sim config's)")
+    robot.add_argument("--exact-model", action="store_true",
+                       help="the simulated robot exactly its description (studies only)")
     ap.add_argument("--estimator", choices=ESTIMATORS, default="declared",
                     help="the estimator's model terms: as the description declares them "
                          "(default), stiff wires, or with wire stretch / radius growth")
@@ -78,14 +84,19 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--study sets the sim config and the estimator itself, at one --rate")
     if args.sim_config is not None and not args.sim_config.is_file():
         ap.error(f"--sim-config {args.sim_config}: no such file")
+    robots = _robots(ap, args)
+    if args.study and len(robots) > 1:
+        ap.error("--study runs one robot; give one --as-built seed")
     base = {"generated": str(args.generated), "seed": args.seed, "steps": args.steps,
             "hold": args.hold, "random": args.continuum, "estimator": args.estimator,
             "sim_config": args.sim_config, "series": args.plot is not None}
     try:
         if args.study:
-            named = study_jobs({**base, "rate": args.rate})
+            named = study_jobs({**base, "rate": args.rate, "as_built": robots[0]})
         else:
-            named = [(str(r), {**base, "rate": r, "arm": arm}) for r in rates
+            named = [(_name(r, robot, len(robots) > 1), {**base, "rate": r, "arm": arm,
+                                                         "as_built": robot})
+                     for robot in robots for r in rates
                      for arm in (RIGID, CONTINUUM) if arm == RIGID or args.continuum]
         if not args.json:
             print(f"{PROG}: {len(named)} run(s) in {min(args.jobs, len(named))} process(es) "
@@ -97,6 +108,28 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     named_runs = [(name, run) for (name, _), run in zip(named, results, strict=True)]
     return _report(args, named_runs)
+
+
+def _robots(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[int | str | None]:
+    """The simulated robots asked for: seeds, "none" (the exact model) or [None] (the config's)."""
+    if args.exact_model:
+        return ["none"]
+    if args.as_built is None:
+        return [None]
+    try:
+        seeds: list[int] = []
+        for part in args.as_built.split(","):
+            lo, _, hi = part.partition("-")
+            seeds += list(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        ap.error(f"--as-built {args.as_built!r}: give seeds like 0, 0,1,2 or 0-4")
+    if not seeds or any(not 0 <= x < 2 ** 32 for x in seeds) or len(seeds) > 1000:
+        ap.error(f"--as-built {args.as_built!r}: 1-1000 seeds in 0..2^32-1")
+    return seeds
+
+
+def _name(rate: float, robot: int | str | None, sweep: bool) -> str:
+    return f"{rate:g} Hz, robot {robot}" if sweep else str(rate)
 
 
 def _run_all(jobs: list[dict], n: int, work: Callable[[dict], dict]) -> list[dict]:

@@ -133,7 +133,7 @@ class Expected:
 
 def run_scenario(scenario: Scenario | str, arm: str, ee: str, *, generated: Path,
                  workdir: Path | None = None, seed: int = 0, rate_hz: float = 500.0,
-                 record: bool = True) -> Outcome:
+                 record: bool = True, as_built: int | str | None = None) -> Outcome:
     """Inject one fault into a ready arm + end-effector and check the answer (see above)."""
     sc = BY_NAME[scenario] if isinstance(scenario, str) else scenario
     out = Outcome(sc.name, sc.doc, sc.expect)
@@ -142,7 +142,8 @@ def run_scenario(scenario: Scenario | str, arm: str, ee: str, *, generated: Path
         log = folder / f"{sc.name}.log"
         rrd = folder / f"{sc.name}.rrd" if record else None
         opts = RunOptions(bus="sim", rate_hz=rate_hz, can_log=log, generated=generated,
-                          seed=seed, sim_config=fault_sim_config(), record=rrd)
+                          seed=seed, sim_config=fault_sim_config(), record=rrd,
+                          as_built=as_built)
         expected = Expected()
         try:
             _run(sc, opts, arm, ee, out, expected)

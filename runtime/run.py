@@ -47,6 +47,7 @@ class RunOptions:
     generated: Path = Path("generated")
     seed: int = 0
     record: Path | None = None  # the session's .rrd (None: not recorded)
+    as_built: int | str | None = None  # simulated robot: a seed, "none" (exact), None (config's)
 
 
 def add_run_arguments(ap: argparse.ArgumentParser) -> None:
@@ -64,12 +65,35 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
                     help="simulator settings overriding dwd_sim/default_sim.yaml key by key")
     ap.add_argument("--seed", type=int, default=0, help="simulator seed (lock-step runs are "
                                                         "deterministic for a seed)")
+    add_as_built_arguments(ap)
     ap.add_argument("--generated", type=Path, default=Path("generated"),
                     help="generated modules folder (default: generated)")
     rec = ap.add_mutually_exclusive_group()
     rec.add_argument("--record", type=Path, metavar="FILE.rrd",
                      help="record the session there (default: a new logs/session-<time>.rrd)")
     rec.add_argument("--no-record", action="store_true", help="do not record the session")
+
+
+def add_as_built_arguments(ap: argparse.ArgumentParser) -> None:
+    """`--as-built SEED` / `--exact-model`: which simulated robot (every command that opens one)."""
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--as-built", type=int, metavar="SEED", dest="as_built",
+                   help="the simulated robot as built to tolerances, this one of them "
+                        "(default: the sim config's as_built.seed if it names one, else the "
+                        "--seed's robot; the controller knows none of it)")
+    g.add_argument("--exact-model", action="store_true",
+                   help="the simulated robot is exactly its description (model-error studies)")
+
+
+def as_built_from(args: argparse.Namespace, sim: bool = True) -> int | str | None:
+    """The robot `--as-built` / `--exact-model` chose (None: the sim config's)."""
+    which = "none" if getattr(args, "exact_model", False) else getattr(args, "as_built", None)
+    if which is not None and not sim:
+        flag = "--exact-model" if which == "none" else "--as-built"
+        raise ConfigError(f"{flag} is for the simulator; --bus {args.bus} is hardware")
+    if isinstance(which, int) and not 0 <= which < 2 ** 32:
+        raise ConfigError(f"--as-built {which}: use a seed in 0..{2 ** 32 - 1}")
+    return which
 
 
 def options_from(args: argparse.Namespace) -> RunOptions:
@@ -82,7 +106,7 @@ def options_from(args: argparse.Namespace) -> RunOptions:
         raise ConfigError(f"--sim-config {args.sim_config}: no such file")
     record = None if args.no_record else (args.record or timestamped_path("logs"))
     return RunOptions(args.bus, float(args.rate), args.can_log, args.sim_config,
-                      args.generated, args.seed, record)
+                      args.generated, args.seed, record, as_built_from(args, sim))
 
 
 @contextlib.contextmanager
@@ -107,6 +131,8 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
                  "host_id": unit.host_id}
         if opts.sim_config is not None:
             extra["sim_config"] = str(opts.sim_config)
+        if opts.as_built is not None:
+            extra["as_built"] = opts.as_built
     with contextlib.ExitStack() as stack:
         rec = _open_recorder(opts)
         if rec is not None:

@@ -107,6 +107,7 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
         gains = m.control.gains
     out = {"module": arm, "rate_hz": opts.rate_hz, "seed": opts.seed,
            "sim_config": None if opts.sim_config is None else str(opts.sim_config),
+           "as_built": "config" if opts.as_built is None else opts.as_built,
            "estimator": estimator, "targets": len(targets),
            "order": GRID_ORDER.format(n=round(np.sqrt(len(targets)))) if n_random == 0
            else f"{n_random} random targets, uniform in the middle 80 % of every range "
@@ -133,7 +134,8 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
 def run_job(job: dict) -> dict:
     """One process's work: the rigid arm's grid or the continuum arm's random targets."""
     opts = RunOptions(bus="sim", rate_hz=job["rate"], generated=Path(job["generated"]),
-                      seed=job["seed"], sim_config=job["sim_config"])
+                      seed=job["seed"], sim_config=job["sim_config"],
+                      as_built=job.get("as_built"))
     if job["arm"] == RIGID:
         targets = grid(opts, job["steps"])
         return run_targets(opts, RIGID, targets, 0, job["hold"], job["series"],
