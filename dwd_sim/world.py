@@ -73,6 +73,11 @@ class SimWorld:
             self._changes += 1
             self._plant.place_objects()
 
+    def as_built(self) -> int | None:
+        """The simulated robot's as-built seed (None: the exact model, its description)."""
+        spec = self._plant.cfg.as_built
+        return None if spec is None else spec.seed
+
     def object_width(self, name: str) -> float:
         """An object's true width across a gripper's jaws (box: its x size; cylinder: 2 r)."""
         for obj in self._plant.cfg.objects:

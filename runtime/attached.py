@@ -176,7 +176,13 @@ class AttachedModule:
                    Level.ERROR if fault else Level.INFO))
 
     def target(self, q: np.ndarray, t_s: float, duration_s: float | None = None) -> float:
-        """Move q_ref to `q` along a minimum-jerk path; returns its duration. CONTROL only."""
+        """Move q_ref to `q` along a minimum-jerk path; returns its duration. CONTROL only.
+
+        A duration shorter than the description's `max_speed` allows is stretched to it:
+        a step the arm cannot follow leaves a residual no pose explains (8 mm within 16 ms
+        on the rigid arm asked for 0.05 s), which the safety monitor rightly takes for a
+        fault; slowed, it is a move like any other.
+        """
         self._need_control("target")
         lo, hi = self.body.q_lo, self.body.q_hi
         bad = [f"{m.name}={v:g} {m.unit} outside [{m.lo:g}, {m.hi:g}]"
@@ -187,9 +193,10 @@ class AttachedModule:
         c = self.control
         c.command_tension(None)
         start = c.q_ref.copy()
-        if duration_s is None:
-            self.move = MinJerkMove.at_speed(start, np.clip(q, lo, hi), t_s,
-                                             self.body.control.max_speed)
+        fastest = MinJerkMove.at_speed(start, np.clip(q, lo, hi), t_s,
+                                       self.body.control.max_speed)
+        if duration_s is None or duration_s <= fastest.duration_s:
+            self.move = fastest
         else:
             self.move = MinJerkMove(start, q, t_s, duration_s)
         self.grasp = None

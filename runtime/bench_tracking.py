@@ -218,10 +218,25 @@ def _print(run: dict) -> None:
     print(f"  each target: a {mv['profile']}, {mv['duration_s']['min']:g}-"
           f"{mv['duration_s']['max']:g} s (mean {mv['duration_s']['mean']:g} s), then held "
           f"{run['hold_s']:g} s; {run['sim_s']:g} s simulated, {run['wall_s']:g} s wall")
-    print(f"  {'RMSE [rad]':14s} {'here':>8s} {'paper':>8s}")
+    pm = run.get("paper_measure")
+    if pm:
+        print("  the paper's measure: the target against q and q̂ in the control state, RMSE "
+              "over the targets [rad]")
+        print(f"  {'':14s} {'after hold':>10s} {'over hold':>10s} {'(max)':>8s} {'paper':>8s}")
+        for key, label, paper in (("target_vs_q", "target vs q", "qref_vs_q"),
+                                  ("target_vs_qhat", "target vs q̂", "qref_vs_qhat"),
+                                  ("q_vs_qhat", "q vs q̂", "q_vs_qhat")):
+            a, o = pm["after_hold"], pm["over_hold"]
+            print(f"  {label:14s} {a[key]:10.4f} {o[key]:10.4f} {o[key + '_max']:8.4f} "
+                  f"{p[paper]:8.3f}")
+    print("  path following over the whole run, moves included (ours), RMSE [rad]:")
     for key, label in (("q_vs_qhat", "q vs q̂"), ("qref_vs_qhat", "q_ref vs q̂"),
                        ("qref_vs_q", "q_ref vs q")):
-        print(f"  {label:14s} {r[key]:8.4f} {p[key]:8.3f}")
+        print(f"  {label:14s} {r[key]:8.4f}")
+    res = run.get("residual_mm")
+    if res:
+        print(f"  estimator residual in CONTROL: median {res['median']} p99 {res['p99']} max "
+              f"{res['max']} mm (the safety limit's healthy share; robot {run.get('as_built')})")
     s, o = run["settled"], run["overshoot"]["rad"]
     e, t = s["error_rad"], s["time_s"]
     print(f"  settled error (last {s['tail_of_hold']:.0%} of each hold) mean {e['mean']} "

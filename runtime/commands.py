@@ -176,7 +176,9 @@ def do_target(s: Session, args: list[str]) -> str:
     q = np.array([_number(w, m.body.masters[i].name) for i, w in enumerate(rest)])
     took = s.at_boundary(lambda: m.target(q, s.loop.t_s, duration))
     goal = ", ".join(f"{x.name} {v:g}" for x, v in zip(m.body.masters, q, strict=True))
-    return f"{m.name}: moving to {goal} in {took:.2f} s"
+    slowed = (f" (asked {duration:g} s: slowed to the description's max_speed)"
+              if duration is not None and took > duration + 1e-9 else "")
+    return f"{m.name}: moving to {goal} in {took:.2f} s{slowed}"
 
 
 def _random_target(s: Session, args: list[str]) -> str:

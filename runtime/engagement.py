@@ -8,6 +8,14 @@ the low-gain loop stalls: the speed drops and the measured torque rises to
 about Kd·v_set. That stall, held for `stall_s`, is the engagement. From then
 on the motor holds a low tension (never keeps winding) until the operator
 calibrates.
+
+Friction. A free motor turns at `v_set − τ_f/Kd`, τ_f the gearbox's and the
+pulley's dry friction: 0.35 rad/s at the paper's, but 0.18 rad/s at twice it,
+too close to the stall threshold (a robot built with such a unit engaged no
+feature and called it engaged). So once spun up (`ignore_s`) each motor's own
+shortfall is measured and added to its set speed (at most `max_boost` of it):
+the free motor then turns at about `v_set` on any robot, and the stall tension
+stays what it is at the paper's friction (the boost only pays the friction).
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ class AttachSettings:
     stall_s: float = 0.1  # ... for this long
     ignore_s: float = 0.3  # spin-up: no decision in the first moments
     timeout_s: float = 30.0
+    max_boost: float = 0.8  # the friction's share of v_set paid back at most (2× the paper's: 0.65)
 
 
 class Attaching:
@@ -41,6 +50,7 @@ class Attaching:
         self._slow_since: list[float | None] = [None] * len(motor_names)
         v, kd = settings.speed_rad_s, settings.kd_nm_s_rad
         self._turn = [MotorCommand(0.0, float(s) * v, kd) for s in sign]
+        self._boosted = [False] * len(motor_names)
         self._hold = [MotorCommand(float(s * radius_m * f)) for s, f in
                       zip(sign, hold_n, strict=True)]
         self._sign = sign
@@ -63,6 +73,13 @@ class Attaching:
         caught = []
         for i, w in enumerate(omega):
             if self.engaged_at[i] is not None:
+                continue
+            if not self._boosted[i]:  # spun up: pay this motor's friction from now on
+                self._boosted[i] = True
+                short = min(max(s.speed_rad_s - self._sign[i] * w, 0.0),
+                            s.max_boost * s.speed_rad_s)
+                self._turn[i] = MotorCommand(0.0, float(self._sign[i]) * (s.speed_rad_s + short),
+                                             s.kd_nm_s_rad)
                 continue
             if self._sign[i] * w < s.stall_fraction * s.speed_rad_s:
                 since = self._slow_since[i]

@@ -14,6 +14,13 @@ target also:
 - the time to settle: from the end of the move (q_ref at the goal) until q
   stays within `band_rad` of the goal on every master; a target whose q is
   still outside the band at the end of its hold never settled.
+
+The paper's own measure (`paper_measure`): the arm is sent to each grid
+target and, in the control state, the target angle is compared with q and q̂:
+here as the RMSE over the targets of the error at the end of each hold
+(`after_hold`) and over every sample of each hold (`over_hold`), target vs q,
+target vs q̂ and q vs q̂. The whole-run RMSEs above are path following: q_ref
+moves along the path, so they include the moves.
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ class TargetRecord:
     move_end_s: float
     t: list[float] = field(default_factory=list)
     q: list[np.ndarray] = field(default_factory=list)
+    q_hat: list[np.ndarray] = field(default_factory=list)
 
 
 class TrackingLog:
@@ -64,6 +72,7 @@ class TrackingLog:
             rec = self.targets[-1]
             rec.t.append(t_s)
             rec.q.append(q.copy())
+            rec.q_hat.append(q_hat.copy())
         if self.keep_series:
             for k, v in (("t", t_s), ("q_ref", q_ref.copy()), ("q_hat", q_hat.copy()),
                          ("q", q.copy())):
@@ -104,6 +113,34 @@ class TrackingLog:
                             "never": int(np.count_nonzero(~np.isfinite(settle))),
                             "band_rad": self.band, "tail_of_hold": SETTLED_FRACTION},
                 "overshoot": {"rad": _summary(overshoot)}}
+
+
+    def paper_measure(self) -> dict[str, dict[str, float | None]]:
+        """The target angle against q and q̂ in the hold: at its end, and over all of it (rad).
+
+        RMSE over the targets (and every revolute master); `max` the largest single error.
+        """
+        sums = {k: {"target_vs_q": [], "target_vs_qhat": [], "q_vs_qhat": []}
+                for k in ("after_hold", "over_hold")}
+        for rec in self.targets:
+            t = np.array(rec.t)
+            hold = t >= rec.move_end_s
+            if not hold.any():
+                continue
+            q, qh = np.array(rec.q)[hold], np.array(rec.q_hat)[hold]
+            for key, rows in (("after_hold", slice(-1, None)), ("over_hold", slice(None))):
+                e = sums[key]
+                e["target_vs_q"].append(q[rows] - rec.goal)
+                e["target_vs_qhat"].append(qh[rows] - rec.goal)
+                e["q_vs_qhat"].append(q[rows] - qh[rows])
+        out: dict[str, dict[str, float | None]] = {}
+        for key, e in sums.items():
+            out[key] = {}
+            for name, parts in e.items():
+                a = np.concatenate(parts) if parts else np.zeros((0, self.n))
+                out[key][name] = round(float(np.sqrt(np.mean(a ** 2))), 4) if a.size else None
+                out[key][f"{name}_max"] = round(float(np.abs(a).max()), 4) if a.size else None
+        return out
 
 
 def _summary(values: list[float]) -> dict[str, float | None]:

@@ -70,6 +70,7 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
         log = TrackingLog(int(rev.sum()))
         log.keep_series = keep_series
         prismatic: list[float] = []
+        residual: list[float] = []
         ticks, truth_next = [0], [None]
 
         def observe(t_s: float, result: Any) -> None:
@@ -80,6 +81,7 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
                 truth_next[0] = None
                 return
             ticks[0] += 1
+            residual.append(float(m.control.out.residual_m[0]))
             q_true = truth_next[0]
             if q_true is not None:
                 q_hat = m.control.out.q_hat
@@ -105,9 +107,10 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
                                "notes of `dwd run` with the same options")
         sim_s = s.loop.t_s
         gains = m.control.gains
+        robot = s.world.as_built()
     out = {"module": arm, "rate_hz": opts.rate_hz, "seed": opts.seed,
            "sim_config": None if opts.sim_config is None else str(opts.sim_config),
-           "as_built": "config" if opts.as_built is None else opts.as_built,
+           "as_built": "exact model" if robot is None else robot,
            "estimator": estimator, "targets": len(targets),
            "order": GRID_ORDER.format(n=round(np.sqrt(len(targets)))) if n_random == 0
            else f"{n_random} random targets, uniform in the middle 80 % of every range "
@@ -122,7 +125,10 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
            "hold_s": hold_s, "sampled_every_ticks": every,
            "bandwidth_hz": [round(float(b), 3) for b in gains.bandwidth_hz],
            "motor_kd_nm_s_rad": gains.motor_kd_nm_s_rad,
-           "rmse": log.rmse(), **log.per_target(), "samples": log.samples,
+           "rmse": log.rmse(), "paper_measure": log.paper_measure(), **log.per_target(),
+           "residual_mm": {k: round(1e3 * float(np.percentile(residual, p)), 3) for k, p in
+                           (("median", 50), ("p99", 99), ("max", 100))} if residual else None,
+           "samples": log.samples,
            "sim_s": round(sim_s, 1), "wall_s": round(time.perf_counter() - wall0, 1)}
     if prismatic:
         out["prismatic_error_mm_max"] = round(1000 * max(prismatic), 2)

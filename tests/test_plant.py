@@ -21,7 +21,8 @@ from tests.plant_helpers import IDS, RADIUS, SIGN, TICK, engaged, make, path, ru
 
 @pytest.fixture(scope="module")
 def cfg() -> SimConfig:
-    return SimConfig.load()
+    # the plant against its description: the exact model (as built: test_sim_as_built.py)
+    return SimConfig.load(None, "none")
 
 
 def attach_speed(plant: MujocoPlant, speed_rad_s: float, seconds: float) -> list[float]:

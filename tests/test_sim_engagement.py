@@ -12,7 +12,7 @@ from tests.plant_helpers import SIGN, TICK, make, path, run
 
 @pytest.fixture(scope="module")
 def cfg() -> SimConfig:
-    return SimConfig.load()
+    return SimConfig.load(None, "none")
 
 
 def test_motors_turn_freely_until_the_features_engage(generated, cfg):

@@ -14,7 +14,7 @@ def _spread_under_a_pull(generated, enforce):
     """Per master, max − min over the joints of one master after a sideways pull."""
     from dwd_sim.sim_config import SimConfig
 
-    plant = make(generated, SimConfig.load({"joints": {"enforce_assumed": enforce}}),
+    plant = make(generated, SimConfig.load({"joints": {"enforce_assumed": enforce}}, "none"),
                  arm="continuum_arm")
     plant.engage_all()
     run(plant, [30, 30, 30, 30], 1.0)

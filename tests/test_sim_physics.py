@@ -29,7 +29,8 @@ BOWDEN_M = 0.55  # given explicitly, so the expected free length needs nothing f
 
 @pytest.fixture(scope="module")
 def cfg() -> SimConfig:
-    return SimConfig.load({"wire": {"bowden_length_m": BOWDEN_M}})
+    # the plant against its description: the exact model (as built: test_sim_as_built.py)
+    return SimConfig.load({"wire": {"bowden_length_m": BOWDEN_M}}, "none")
 
 
 def _paths(generated) -> list[tuple[str, int, str | None]]:
@@ -69,7 +70,7 @@ def test_an_engaged_feature_is_a_rigid_lock(generated, cfg, module):
 def test_the_feature_has_its_declared_play(generated, backlash):
     """The motor turned back, its wire slack: it turns through the play before the pulley."""
     cfg = SimConfig.load({"engage": {"motor_arm": {"backlash_rad": backlash}},
-                          "wire": {"slack_at_attach_m": 0.02}})
+                          "wire": {"slack_at_attach_m": 0.02}}, "none")
     for arm in ARMS:
         assert measure.feature_play_rad(cfg, generated, arm) == pytest.approx(backlash, abs=5e-4)
 
@@ -88,7 +89,8 @@ def test_wire_stretch_is_f_l_over_ea_of_the_real_path(generated, cfg, module, wi
 def test_an_inextensible_wire_hardly_stretches(generated, cfg, module):
     """Wire stretch switched off: a seventh of the real wire's at most (a constraint's give)."""
     # (the rope's impedance: see dwd_sim/assembly.py ROPE_SOLIMP)
-    rope = SimConfig.load({"wire": {"axial_stiffness_n": None, "bowden_length_m": BOWDEN_M}})
+    rope = SimConfig.load({"wire": {"axial_stiffness_n": None, "bowden_length_m": BOWDEN_M}},
+                          "none")
     arm = ARMS[0] if module in END_EFFECTORS else None
     s = measure.wire_stretch(rope, generated, module, 0, arm=arm)
     assert s.tension_n[1] - s.tension_n[0] > 80.0  # the rope still pulls
@@ -99,7 +101,7 @@ def test_an_inextensible_wire_hardly_stretches(generated, cfg, module):
 def test_the_friction_band_is_the_papers_at_a_slow_and_a_fast_ramp(generated, specs):
     """The paper: ±16 N over a 0 → 450 → 0 N cycle of 60 s; the same at 6 s."""
     arm, wire = _stop_arm(specs)
-    cfg = SimConfig.load()
+    cfg = SimConfig.load(None, "none")
     slow = measure.friction_band_n(cfg, generated, arm, wire, 60.0)
     fast = measure.friction_band_n(cfg, generated, arm, wire, 6.0)
     assert slow == pytest.approx(16.0, abs=3.0)
@@ -110,14 +112,14 @@ def test_the_friction_band_is_the_papers_at_a_slow_and_a_fast_ramp(generated, sp
 def test_without_wdu_and_gearbox_friction_there_is_no_band(generated, specs):
     arm, wire = _stop_arm(specs)
     cfg = SimConfig.load({"wdu": {"friction_n": 0, "friction_per_tension": 0},
-                          "motor": {"coulomb_nm": 0}})
+                          "motor": {"coulomb_nm": 0}}, "none")
     assert abs(measure.friction_band_n(cfg, generated, arm, wire, 6.0)) < 1.0
 
 
 @pytest.mark.parametrize("rate_hz", [50, 100, 500, 1000])
 def test_attach_engages_at_every_host_rate(generated, rate_hz):
     """The firmware's velocity loop runs at its own rate: a 50 Hz host cannot unsettle it."""
-    cfg = dataclasses.replace(SimConfig.load(), objects=())
+    cfg = dataclasses.replace(SimConfig.load(None, "none"), objects=())
     arm = ARMS[0]
     factory = plant_factory(arm=arm, config=cfg, generated=generated)
     speed = 2.0
@@ -139,7 +141,7 @@ def test_attach_engages_at_every_host_rate(generated, rate_hz):
 @pytest.mark.parametrize("module", BODY_MODULES)
 def test_calibration_ends_at_q0(generated, specs, module):
     """Every module from the pose it was attached in; one on its stops also from elsewhere."""
-    cfg = SimConfig.load()
+    cfg = SimConfig.load(None, "none")
     arm = ARMS[0] if module in END_EFFECTORS else None
     tol = np.array([0.01 if m.type == "revolute" else 0.0005 for m in specs[module].masters])
     assert np.all(measure.calibration_error(cfg, generated, module, arm, None) < tol)
@@ -153,7 +155,7 @@ def test_calibration_ends_at_q0(generated, specs, module):
 def test_the_reported_torque_is_the_motors_and_the_tension_shows_in_feedback(generated):
     """Steady: torque/r is the wire's tension within the friction; a 100 ↔ 450 N step: the
     wire overshoots the command, and torque minus the rotor's inertial torque shows it."""
-    cfg = dataclasses.replace(SimConfig.load(), objects=())
+    cfg = dataclasses.replace(SimConfig.load(None, "none"), objects=())
     arm = ARMS[-1]
     factory = plant_factory(arm=arm, config=cfg, generated=generated)
     tick = 0.002
@@ -224,9 +226,9 @@ def _winding(generated, cfg: SimConfig, turns: float) -> tuple[float, float]:
 def test_radius_growth_winds_more_per_turn_and_switches_off(generated):
     r = MotorUnitConfig.from_params(ModuleFiles.read(generated, "motor_unit").params
                                     ).winding_radius_m
-    grown, angle = _winding(generated, SimConfig.load(), 5.0)
+    grown, angle = _winding(generated, SimConfig.load(None, "none"), 5.0)
     assert grown > r * angle * 1.001  # the layers: more wire per turn as it winds
-    cfg = SimConfig.load({"wire": {"radius_growth": False}})
+    cfg = SimConfig.load({"wire": {"radius_growth": False}}, "none")
     flat, angle = _winding(generated, cfg, 5.0)
     # an unloaded pulley floats anywhere inside the feature's play
     assert abs(flat - r * angle) <= cfg.motor_arm.backlash_rad * r + 2e-6
@@ -235,7 +237,7 @@ def test_radius_growth_winds_more_per_turn_and_switches_off(generated):
 @pytest.mark.parametrize("counts,latency", [(None, 0.0), (163840, 0.0005)])
 def test_quantisation_and_latency_switch_off(generated, counts, latency):
     cfg = SimConfig.load({"motor": {"encoder_counts_per_rev": counts,
-                                    "feedback_latency_s": latency}})
+                                    "feedback_latency_s": latency}}, "none")
     b = measure.Bench(cfg, generated, ARMS[0])
     states = []
     for _ in range(20):

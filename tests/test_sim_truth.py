@@ -15,7 +15,8 @@ IDS = (1, 2, 3, 4)
 
 def _plant(generated, compiled, module: str) -> tuple[MujocoPlant, str]:
     ee = compiled[module].kind == "end_effector"
-    plant = MujocoPlant.create(SimConfig.load(), generated, IDS, np.random.default_rng(0),
+    plant = MujocoPlant.create(SimConfig.load(None, "none"), generated, IDS,  # the description
+                               np.random.default_rng(0),
                                arm=ARMS[0] if ee else module, end_effector=module if ee else None)
     return plant, EE if ee else ARM
 
