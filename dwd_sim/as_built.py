@@ -54,7 +54,7 @@ class AsBuiltSpec:
     """One robot's seed and the tolerances its parts are drawn within."""
 
     seed: int
-    routing_point_m: float       # per axis, every routing point
+    routing_point_m: float       # every routing point, the length of its displacement
     link_length: float           # share of each link's offset from its parent
     joint_offset: float          # share of each joint's range, both stops together
     winding_radius: float        # share of each pulley's radius
@@ -169,12 +169,12 @@ def is_routing_site(name: str) -> bool:
 
 
 def site_shift_m(cfg: SimConfig, module: str, site: str) -> np.ndarray:
-    """A routing point's displacement in its link's frame (zero for the exact model)."""
+    """A routing point's displacement in its link's frame, up to the tolerance in length."""
     s = cfg.as_built
     if s is None:
         return np.zeros(3)
-    return s.routing_point_m * np.array([_draw(s.seed, f"site/{module}/{site}/{a}")
-                                         for a in "xyz"])
+    v = np.array([_draw(s.seed, f"site/{module}/{site}/{a}") for a in "xyz"])
+    return s.routing_point_m * v / max(1.0, float(np.linalg.norm(v)))
 
 
 def perturb_fragment(spec: mujoco.MjSpec, module: str, cfg: SimConfig | None) -> mujoco.MjSpec:

@@ -92,9 +92,9 @@ as_built:                     # the robot as built (dwd_sim/as_built.py): the pl
                               # another robot; `--exact-model` (or `as_built: none`) is the description
                               # itself, for studies only: no published figure is a matched-model one.
   seed: 0
-  routing_point_m: 0.0015     # [C] per axis, every routing point and the winding point (the wire's first
-                              #     point at the detacher): a printed part's hole ±0.3 mm, and the wire
-                              #     bears on either side of its 2-3 mm guide hole or relay pulley
+  routing_point_m: 0.0015     # [C] how far each routing point lies off its place, the winding point (the
+                              #     wire's first point, at the detacher) too: a printed part's hole ±0.3 mm,
+                              #     and the wire bears on either side of its 2-3 mm guide hole or relay pulley
   link_length: 0.01           # [C] each link's offset from its parent: 2.5 mm on the 0.25 m link, printed
                               #     and screwed parts stacked up
   joint_offset: 0.01          # [C] both stops of each joint turned together by this share of its range

@@ -236,7 +236,8 @@ class MujocoPlant:
 
     def place_objects(self) -> None:
         """Put every object where the gripper's grasp site is at the object's arm pose."""
-        place_objects(self.model, self.data, self.cfg.objects, self.arm, self.end_effector)
+        place_objects(self.model, self.data, self.cfg.objects, self.arm, self.end_effector,
+                      follow=self.cfg.as_built is not None)
         self._placed = True
 
     # ------------------------------------------------------------------ truth

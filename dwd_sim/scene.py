@@ -7,6 +7,12 @@ the fragment's `dwd/joint/*` data) and the gripper open, so grasp, lift and
 release can be shown from a known start. An object without a pose for the
 attached arm is parked on the floor out of reach.
 
+On a robot as built (`dwd_sim.as_built`) the arm the controller holds at that
+pose really stands a little elsewhere (its estimate is off by the build's
+tolerances), and the operator puts the object where the open gripper really
+is: with `follow`, an arm within FOLLOW_RAD of the object's pose on every
+joint has the object placed at its present pose instead.
+
 Held means the object moves with the gripper: it touches at least two of the
 gripper's geoms and nothing else (not its pedestal, not the floor).
 """
@@ -24,6 +30,7 @@ from runtime.errors import ConfigError
 
 PEDESTAL_HALF_HEIGHT_M = 1.0  # as built in assembly._add_object
 PARK = np.array([0.4, 0.4])
+FOLLOW_RAD = 0.2  # an arm this near an object's pose is the one over it (as-built errors: < 0.1)
 
 
 def _text(model: mujoco.MjModel, name: str) -> str:
@@ -52,7 +59,7 @@ def arm_pose_qpos(model: mujoco.MjModel, qpos: np.ndarray, arm: str,
 
 
 def place_objects(model: mujoco.MjModel, data: mujoco.MjData, objects: Sequence[ObjectSim],
-                  arm: str | None, ee: str | None) -> None:
+                  arm: str | None, ee: str | None, follow: bool = False) -> None:
     """Set each object's free joint (at rest) and move its pedestal under it."""
     scratch = mujoco.MjData(model)
     for k, obj in enumerate(objects):
@@ -64,6 +71,8 @@ def place_objects(model: mujoco.MjModel, data: mujoco.MjData, objects: Sequence[
         else:
             scratch.qpos[:] = model.qpos0
             arm_pose_qpos(model, scratch.qpos, arm, pose)
+            if follow:
+                _follow(model, data, scratch.qpos)
             mujoco.mj_kinematics(model, scratch)
             where = scratch.site_xpos[model.site(EE + "grasp").id].copy()
             pedestal_top = where[2] - half_height
@@ -74,6 +83,14 @@ def place_objects(model: mujoco.MjModel, data: mujoco.MjData, objects: Sequence[
         mocap = model.body_mocapid[model.body(f"pedestal_{obj.name}").id]
         data.mocap_pos[mocap] = [where[0], where[1], pedestal_top - PEDESTAL_HALF_HEIGHT_M]
     mujoco.mj_forward(model, data)
+
+
+def _follow(model: mujoco.MjModel, data: mujoco.MjData, qpos: np.ndarray) -> None:
+    """The arm's present joints into `qpos`, if it stands within FOLLOW_RAD of them."""
+    adr = [model.jnt_qposadr[j] for j in range(model.njnt)
+           if model.joint(j).name.startswith(ARM)]
+    if adr and np.max(np.abs(data.qpos[adr] - qpos[adr])) <= FOLLOW_RAD:
+        qpos[adr] = data.qpos[adr]
 
 
 class HeldIndex:

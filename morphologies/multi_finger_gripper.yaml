@@ -115,5 +115,10 @@ control:
   min_ticks_per_cycle: 30
   lambda: 1.0e6     # the 9 mm moment arms need it: the QP's trade-off leaves 0.2 % unmet
   modes: [tension]
-  tension_levels_n: [10, 25, 50]
+  # The paper grasps by tension levels. Through two Wire Detach Units and a gearbox up to
+  # twice the paper's friction (the as-built robots, dwd_sim/default_sim.yaml) 25 N reaches
+  # the hand as 17-19 N, too little to close the fingers past their bands; with the routing
+  # points 1.5 mm off on 9 mm moment arms the fingers close unevenly, and the cylinder is held
+  # through a lift on robots 0-4 only from about 70 N at the motor (measured by lifting it).
+  tension_levels_n: [25, 50, 75]
   estimator: {rel_tol: 1.0e-9, max_iter: 30}

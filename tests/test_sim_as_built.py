@@ -59,7 +59,7 @@ def test_the_wires_measure_the_as_built_geometry_not_the_description(generated, 
     reach = sum(float(np.linalg.norm(b.pos)) for b in spec.bodies if b.name not in ("world",
                                                                                     "base"))
     s = cfg.as_built
-    bound = 2 * math.sqrt(3) * s.routing_point_m * points + 2 * s.link_length * reach
+    bound = 2 * s.routing_point_m * points + 2 * s.link_length * reach
     assert gap.max() > 1e-4, (module, gap)  # a tenth of a millimetre at least: not the model
     assert gap.max() < bound, (module, gap, bound)
 
@@ -76,7 +76,7 @@ def test_routing_points_move_within_their_tolerance(generated, module):
         name = nominal.site(k).name
         if as_built.is_routing_site(name):
             shifts.append(plant.model.site(prefix + name).pos - nominal.site_pos[k])
-    shifts = np.abs(np.array(shifts))
+    shifts = np.linalg.norm(np.array(shifts), axis=1)
     assert shifts.max() <= cfg.as_built.routing_point_m + 1e-12
     assert shifts.max() > 0.3 * cfg.as_built.routing_point_m
 
