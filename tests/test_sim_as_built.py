@@ -10,7 +10,6 @@ come from the morphologies folder.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import mujoco
 import numpy as np
