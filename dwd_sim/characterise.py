@@ -155,11 +155,11 @@ def _print_as_built(b: dict | None) -> None:
         f"{p} {v:.2f}" for p, v in b["wdu_friction_scale"].items()) + "; gearbox " + ", ".join(
         f"{m} {v:.2f}" for m, v in b["gearbox_friction_scale"].items()))
     for module, m in b["modules"].items():
-        shifts = [abs(x) for v in m["routing_point_shift_mm"].values() for x in v]
+        shifts = [math.hypot(*v) for v in m["routing_point_shift_mm"].values()]
         print(f"  {module}: wire EA N " + ", ".join(f"{w} {v}" for w, v in m["wire_ea_n"].items())
               + "; length at attach mm " + ", ".join(
                   f"{w} {v:+.2f}" for w, v in m["wire_length_offset_mm"].items()))
-        print(f"    routing points moved up to {max(shifts, default=0):.2f} mm per axis; joints "
+        print(f"    routing points moved up to {max(shifts, default=0):.2f} mm; joints "
               "offset " + ", ".join(f"{j} {v:+.4g}" for j, v in m["joint_offset"].items())
               + "; links " + ", ".join(f"{k} ×{v['length_scale']:.4f} length ×"
                                       f"{v['mass_scale']:.3f} mass" for k, v in m["link"].items()))

@@ -56,8 +56,32 @@ def test_a_target_that_never_gets_into_the_band_is_counted():
     assert f["settled"]["error_rad"]["mean"] == pytest.approx(0.1)
 
 
+def test_the_papers_measure_from_known_samples():
+    """Two targets held off their goals by known amounts: the target-vs-q and target-vs-q̂
+    RMSE over the targets at the end of each hold and over the hold, by hand."""
+    log = TrackingLog(1)
+    holds = [(1.0, 0.95, 0.97), (0.5, 0.53, 0.52)]  # goal, q in the hold, q̂ in the hold
+    t = 0.0
+    for goal, q, qh in holds:
+        log.new_target(np.array([0.0]), np.array([goal]), t, 0.2)
+        for k in range(40):  # 0.2 s moving (q far off, not counted), then 0.2 s held
+            moving = k < 20
+            log.sample(t, np.array([goal]), np.array([0.0 if moving else qh]),
+                       np.array([0.0 if moving else q]))
+            t += 0.01
+    pm = log.paper_measure()
+    e_q = np.array([q - g for g, q, _ in holds])
+    e_qh = np.array([qh - g for g, _, qh in holds])
+    for key in ("after_hold", "over_hold"):
+        assert pm[key]["target_vs_q"] == pytest.approx(np.sqrt(np.mean(e_q ** 2)), abs=1e-4)
+        assert pm[key]["target_vs_qhat"] == pytest.approx(np.sqrt(np.mean(e_qh ** 2)), abs=1e-4)
+        assert pm[key]["q_vs_qhat"] == pytest.approx(0.02, abs=1e-4)
+    assert pm["over_hold"]["target_vs_q_max"] == pytest.approx(0.05, abs=1e-4)
+
+
 @pytest.mark.parametrize(("args", "words"), [
     (["--rates", "50,fast"], "--rates"),
+    (["--as-built", "0-x"], "--as-built"),
     (["--rates", "5000"], "rates must be"),
     (["--hold", "0"], "--hold must be"),
     (["--sim-config", "no_such_file.yaml"], "no such file"),
@@ -107,7 +131,7 @@ def test_the_estimator_variants(compiled):
 
 def test_a_short_run_gives_the_issues_json(capsys, generated):
     """4 grid targets and 2 continuum targets at 100 Hz, one process: the schema, the paper's
-    table beside it, and tracking far inside the paper's figures."""
+    table beside it, and tracking inside the paper's figures on the as-built robot 0."""
     from runtime.bench_tracking import main
 
     assert main(["--json", "--rate", "100", "--steps", "2", "--continuum", "2", "--hold",
@@ -118,8 +142,14 @@ def test_a_short_run_gives_the_issues_json(capsys, generated):
     assert doc["paper"] == {"q_vs_qhat": 0.087, "qref_vs_qhat": 0.145, "qref_vs_q": 0.177}
     for key in ("settled", "overshoot", "order", "move", "hold_s"):
         assert key in doc
-    assert all(0 < v < doc["paper"][k] / 2 for k, v in doc["rmse"].items()), doc["rmse"]
-    assert doc["settled"]["error_rad"]["mean"] < 0.02
+    # robot 0 as built (the default): within the paper's figures, not a matched model's
+    assert doc["as_built"] == 0
+    assert all(0 < v < doc["paper"][k] for k, v in doc["rmse"].items()), doc["rmse"]
+    pm = doc["paper_measure"]
+    assert set(pm) == {"after_hold", "over_hold"}
+    assert 0 < pm["after_hold"]["target_vs_q"] < doc["paper"]["qref_vs_q"]
+    assert 0 <= doc["residual_mm"]["median"] <= doc["residual_mm"]["max"] < 5.0
+    assert doc["settled"]["error_rad"]["mean"] < 0.1
     c = doc["continuum"]
     assert c["module"] == "continuum_arm" and c["targets"] == 2
     assert 0 < c["rmse"]["q_vs_qhat"] < 0.05 and 0 < c["rmse"]["qref_vs_q"] < 0.1
