@@ -75,7 +75,8 @@ def test_the_papers_measure_from_known_samples():
     for key in ("after_hold", "over_hold"):
         assert pm[key]["target_vs_q"] == pytest.approx(np.sqrt(np.mean(e_q ** 2)), abs=1e-4)
         assert pm[key]["target_vs_qhat"] == pytest.approx(np.sqrt(np.mean(e_qh ** 2)), abs=1e-4)
-        assert pm[key]["q_vs_qhat"] == pytest.approx(0.02, abs=1e-4)
+        assert pm[key]["q_vs_qhat"] == pytest.approx(np.sqrt(np.mean((e_q - e_qh) ** 2)),
+                                                     abs=1e-4)
     assert pm["over_hold"]["target_vs_q_max"] == pytest.approx(0.05, abs=1e-4)
 
 
