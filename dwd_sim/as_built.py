@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
 
 if TYPE_CHECKING:
     import mujoco

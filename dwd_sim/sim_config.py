@@ -18,7 +18,7 @@ from typing import Any
 import yaml
 
 from dwd_sim.as_built import AsBuiltSpec, parse_as_built
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
 
 DEFAULT_FILE = Path(__file__).with_name("default_sim.yaml")
 

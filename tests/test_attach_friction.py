@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.engagement import Attaching, AttachSettings
+from runtime.robot.engagement import Attaching, AttachSettings
 
 TICK_S = 0.002
 

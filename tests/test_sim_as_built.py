@@ -18,7 +18,7 @@ import pytest
 from dwd_sim import as_built, measure
 from dwd_sim.assembly import ModuleFiles
 from dwd_sim.sim_config import SimConfig
-from runtime.errors import ConfigError
+from runtime.core.errors import ConfigError
 from tests.conftest import ARMS, BODY_MODULES, END_EFFECTORS
 from tests.plant_helpers import make, run
 
