@@ -1,6 +1,8 @@
-"""The `dwd-sim` python-can interface: a simulated motor-unit on the far end of a bus.
+"""The simulated motor-unit, and the `dwd-sim-inproc` python-can interface that runs it in
+the caller's process (`dwd sim serve` runs the same `SimUnit` in a process of its own,
+behind the `dwd-sim` interface: `dwd_sim.server`, `dwd_sim.client`).
 
-`can.Bus(interface="dwd-sim", channel="motor_unit", clock="lockstep", seed=0,
+`can.Bus(interface="dwd-sim-inproc", channel="motor_unit", clock="lockstep", seed=0,
 tick_s=0.002, motor_ids=(1, 2, 3, 4), host_id=253)` opens a `SimBus`; the
 runtime finds it through the `can.interface` entry point and cannot tell it
 from an adapter. `bus.unit` is the `SimUnit` behind it, for tests and the
@@ -48,14 +50,14 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from typing import Any
 
 import can
 import numpy as np
 
+from dwd_sim.client import AdapterFaults
 from dwd_sim.firmware import NO_LOAD_SPEED_RAD_S, Outgoing, SimMotor
-from dwd_sim.plant import MitLaw, MotorPlant, PlantFactory
+from dwd_sim.plant import MitLaw, MotorPlant, PlantFactory, registered_plant
 from dwd_sim.simple_load import SimpleLoadParams
 from dwd_sim.world import SimWorld
 from runtime.motors import protocol as p
@@ -65,27 +67,14 @@ log = logging.getLogger(__name__)
 CLOCKS = ("lockstep", "realtime")
 _OPERATION_CONTROL = int(p.CommType.OPERATION_CONTROL)
 THERMAL_READ_S = 0.01  # how often the unit takes a heat-modelling plant's winding temperatures
-_PLANTS: dict[str, PlantFactory] = {}
 
 
-def register_plant(channel: str, factory: PlantFactory | None) -> None:
-    """Make every SimBus opened on `channel` drive the plant `factory` builds (None: forget it).
-
-    This is how the simulator plugs its MuJoCo plant in behind `open_bus("sim")`
-    without the runtime importing the simulator; `SimBus(plant_factory=...)`
-    overrides it for one bus.
-    """
-    if factory is None:
-        _PLANTS.pop(channel, None)
-    else:
-        _PLANTS[channel] = factory
-
-
-def _factory(plant: str | None, sim_config: Any, generated: str, channel: str,
-             as_built: int | str | None = None, seed: int | None = None) -> PlantFactory | None:
+def plant_factory_named(plant: str | None, sim_config: Any, generated: str,
+                        channel: str = "motor_unit", as_built: int | str | None = None,
+                        seed: int | None = None) -> PlantFactory | None:
     """The plant factory a bus asked for by name (None: the unit's default, SimpleLoad)."""
     if plant is None:
-        return _PLANTS.get(channel)
+        return registered_plant(channel)
     if plant == "simple":
         return SimpleLoadParams().factory()
     if plant == "mujoco":
@@ -141,7 +130,8 @@ class SimUnit:
         self.lockstep = lockstep
         self.time_s = 0.0
         self.ticks = 0
-        self.lock = threading.RLock()
+        self.lock = threading.RLock()  # the firmware: motors, their frames, the clock
+        self.plant_lock = threading.RLock()  # the plant (taken inside `lock`, never around it)
         self._emit = emit or (lambda delay_s, frame: None)
         self._ordered = tuple(self.motors[c] for c in self.motor_ids)
         self._temperatures: Callable[[], np.ndarray] | None = getattr(
@@ -150,7 +140,7 @@ class SimUnit:
         self._thermal_read_s = 0.0
         self._peak = tuple(m.ranges.torque_nm for m in self._ordered)
         self._no_load = (NO_LOAD_SPEED_RAD_S,) * len(self._ordered)
-        self._observe()
+        self._observe(self._read(0.0))
         for m in self._ordered:
             m.power_up()
 
@@ -187,9 +177,18 @@ class SimUnit:
         return any_enabled or all(m.commanded for m in self._ordered)
 
     def advance(self, dt_s: float) -> None:
-        """Let `dt_s` of simulated time pass (the real-time clock calls this every tick)."""
+        """Let `dt_s` of simulated time pass (the real-time clock calls this every tick).
+
+        The plant moves under `plant_lock` only, so the firmware (under `lock`) answers
+        frames meanwhile from the shaft's last reading, as a motor does while its load moves;
+        a hand rebuilding the plant (attach, detach) holds `plant_lock` alone, too.
+        """
         with self.lock:
-            self._advance(dt_s)
+            law = self._law()
+        with self.plant_lock:
+            reading = self._move(law, dt_s)
+        with self.lock:
+            self._moved(dt_s, reading)
 
     def run_for(self, duration_s: float) -> None:
         """Let time pass in whole ticks with no commands, e.g. to let canTimeout fire."""
@@ -197,48 +196,54 @@ class SimUnit:
             self.advance(self.tick_s)
 
     def _advance(self, dt_s: float) -> None:
+        """Lock-step: the same, with `lock` held throughout (called from `receive`)."""
+        law = self._law()
+        with self.plant_lock:
+            reading = self._move(law, dt_s)
+        self._moved(dt_s, reading)
+
+    def _law(self) -> MitLaw:
         t0, kp, kd, limit = zip(*(m.law_terms() for m in self._ordered), strict=True)
-        self.plant.apply_law(MitLaw(t0, kp, kd, limit, self._peak, self._no_load))
+        return MitLaw(t0, kp, kd, limit, self._peak, self._no_load)
+
+    def _move(self, law: MitLaw, dt_s: float) -> tuple:
+        self.plant.apply_law(law)
         self.plant.advance(dt_s)
+        return self._read(self.time_s + dt_s)
+
+    def _moved(self, dt_s: float, reading: tuple) -> None:
         self.time_s += dt_s
         self.ticks += 1
-        self._observe()
+        self._observe(reading)
         for m in self._ordered:
             m.commanded = False
             if not m.external_thermal:
                 m.output_torque_nm()  # the firmware's own heat model needs the torque
             self._send(m.step(dt_s, self.time_s))
 
-    def _observe(self) -> None:
+    def _read(self, time_s: float) -> tuple:
+        """What the motors sense of the plant now (call under `plant_lock`)."""
         angles, velocities = self.plant.motor_state()
-        for m, a, v in zip(self._ordered, angles.tolist(), velocities.tolist(), strict=True):
-            m.observe(a, v)
+        temperatures = None
         # the plant models heat: it overrides the firmware's (its time constant is minutes,
         # so reading it every THERMAL_READ_S of simulated time is plenty)
-        if self._temperatures is not None and self.time_s >= self._thermal_read_s:
-            self._thermal_read_s = self.time_s + THERMAL_READ_S
-            for m, t in zip(self._ordered, self._temperatures().tolist(), strict=True):
+        if self._temperatures is not None and time_s >= self._thermal_read_s:
+            self._thermal_read_s = time_s + THERMAL_READ_S
+            temperatures = self._temperatures().tolist()
+        return angles.tolist(), velocities.tolist(), temperatures
+
+    def _observe(self, reading: tuple) -> None:
+        angles, velocities, temperatures = reading
+        for m, a, v in zip(self._ordered, angles, velocities, strict=True):
+            m.observe(a, v)
+        if temperatures is not None:
+            for m, t in zip(self._ordered, temperatures, strict=True):
                 m.thermal_c = t
                 m.external_thermal = True
 
     def _send(self, out: list[Outgoing]) -> None:
         for delay_s, frame in out:
             self._emit(delay_s, frame)
-
-
-@dataclass(slots=True)
-class AdapterFaults:
-    """Faults of the CAN adapter rather than of a motor: `bus.adapter_faults.recv_error = ...`.
-
-    recv_error: the next `recv` raises `can.CanOperationError` with this text, once (as
-        socketcan's "Network is down", pcan's receive-queue overrun or bus-off do).
-    failed_sends: the next this many `send`s raise `can.CanOperationError` with
-        `send_error` (a full transmit queue, an unplugged cable); nothing reaches the motors.
-    """
-
-    recv_error: str | None = None
-    failed_sends: int = 0
-    send_error: str = "Transmit buffer full"
 
 
 class SimBus(can.BusABC):
@@ -271,7 +276,8 @@ class SimBus(can.BusABC):
         if clock not in CLOCKS:
             raise ValueError(f"dwd-sim clock must be one of {CLOCKS}, got {clock!r}")
         if plant_factory is None:
-            plant_factory = _factory(plant, sim_config, generated, str(channel), as_built, seed)
+            plant_factory = plant_factory_named(plant, sim_config, generated, str(channel),
+                                                as_built, seed)
         self.channel_name = str(channel)
         self.clock = clock
         #: real-time clock only: how far simulated time trails the wall clock now, and the
@@ -281,6 +287,7 @@ class SimBus(can.BusABC):
         self._send_cpu_s = 0.0
         self.receive_own_messages = receive_own_messages
         self._lockstep = clock == "lockstep"
+        self.answers_at_once = self._lockstep
         self._queue: list[tuple[float, int, p.Frame]] = []  # (due, order, frame)
         self._ready: deque[p.Frame] = deque()  # lock-step frames due at once: no heap needed
         self._injected: deque[can.Message] = deque()
@@ -363,34 +370,24 @@ class SimBus(can.BusABC):
             self.unit.receive(p.Frame(msg.arbitration_id, bytes(msg.data)))
             self._send_cpu_s += time.thread_time() - started
 
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        """In lock-step, return a frame that is due or None at once; else wait as usual.
-
-        A lock-step bus belongs to one thread: nothing else can make a frame due
-        while its caller waits, so waiting would only burn the timeout.
-        """
-        if not self._lockstep:
-            return super().recv(timeout)
-        self._adapter_fault()
-        while True:
-            if self._injected:
-                msg = self._injected.popleft()
-                if self._filters is None or self._matches_filters(msg):
-                    return msg
-                continue
-            if self._ready:
-                frame = self._ready.popleft()
-            elif self._queue and self._queue[0][0] <= self.unit.time_s:
-                frame = heapq.heappop(self._queue)[2]
-            else:
-                return None
-            msg = self._message(frame)
-            if self._filters is None or self._matches_filters(msg):
-                return msg
-
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        deadline = None if timeout is None else time.monotonic() + timeout
+        """The next frame due. In lock-step, a due frame or None at once: a lock-step bus
+        belongs to one thread, nothing else can make a frame due while its caller waits
+        (`answers_at_once` tells the driver so)."""
         self._adapter_fault()
+        if self._lockstep:  # filtered here: python-can's recv(0) would stop at the first miss
+            while True:
+                if self._injected:
+                    msg = self._injected.popleft()
+                elif self._ready:
+                    msg = self._message(self._ready.popleft())
+                elif self._queue and self._queue[0][0] <= self.unit.time_s:
+                    msg = self._message(heapq.heappop(self._queue)[2])
+                else:
+                    return None, True
+                if self._matches_filters(msg):
+                    return msg, True
+        deadline = None if timeout is None else time.monotonic() + timeout
         with self._cond:
             while not self._is_shutdown:
                 if self._injected:

@@ -21,7 +21,12 @@ physics:
   update_period_s: 0.002      # [C] whole physics steps: how often the plant refreshes what MuJoCo cannot
                               #     compute itself (wire stiffness from its free length, WDU friction from
                               #     the tension, the torque-speed line, feature engagement); independent of the host
-  integrator: implicitfast    # [C] joint, wire and actuator damping (the motors' Kd too) integrated implicitly
+  integrator: discrete        # [C] damping and stiffness of joints, wires and actuators (the motors' Kd too)
+                              #     inside the constraint solve, implicitly. Each wire spans the motor-unit's
+                              #     and the module's branches of the tree: implicitfast integrates such a
+                              #     tendon's damping explicitly from MuJoCo 4.2 on (4.1: partly implicitly),
+                              #     and the stiff wire on the continuum arm's light units then rattles
+                              #     (tests/test_sim_hold.py); discrete steps it the same on 4.1 and 4.2
   cone: pyramidal             # [C] friction cone; elliptic grips more faithfully at about half the speed
   mount_height_m: 1.2         # [C] motor-arm detacher above the floor
 
@@ -44,7 +49,7 @@ motor:
 wire:
   axial_stiffness_n: 28000.0  # EA: 1000 N tensile strength [P] at ~3.5 % elongation at break [V];
                               #     stiffness EA / free length (relay + in-module path + Bowden), kept as the pose changes
-  loss_time_s: 0.0004         # [C] Kelvin-Voigt damping c = k·t of the wire
+  loss_time_s: 0.0004         # [C] Kelvin-Voigt damping c = k·t of the wire (see physics.integrator)
   diameter_m: 0.001           # [P] Wire Detach Unit table
   pulley_width_m: 0.010       # [P] ten wraps per layer: the radius grows 1 mm per layer
   radius_growth: true         # the winding radius grows with the wound length (see the line above)
@@ -91,7 +96,8 @@ as_built:                     # the robot as built (dwd_sim/as_built.py): the pl
                               # fixed by the seed; the estimator knows none of it. `--as-built SEED` picks
                               # another robot; `--exact-model` (or `as_built: none`) is the description
                               # itself, for studies only: no published figure is a matched-model one.
-  seed: 0
+  seed: 0                     # the default robot once robots are as built by default (not yet: see
+                              #     dwd_sim/sim_config.py AS_BUILT_BY_DEFAULT)
   routing_point_m: 0.0015     # [C] how far each routing point lies off its place, the winding point (the
                               #     wire's first point, at the detacher) too: a printed part's hole ±0.3 mm,
                               #     and the wire bears on either side of its 2-3 mm guide hole or relay pulley

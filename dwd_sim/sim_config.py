@@ -21,6 +21,11 @@ from dwd_sim.as_built import AsBuiltSpec, parse_as_built
 from runtime.core.errors import ConfigError
 
 DEFAULT_FILE = Path(__file__).with_name("default_sim.yaml")
+# Not yet: on as-built robots the demo still fails a grade (robot 0 reads the 34 mm box as
+# 30.9 mm; robot 4's cylinder slips) and the safety limits are not yet derived from the
+# healthy residual (issue 19). Until then the default simulated robot is the description
+# itself, and `--as-built SEED` (or a sim config naming `as_built.seed`) builds one as built.
+AS_BUILT_BY_DEFAULT = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,8 +118,9 @@ class SimConfig:
         """The defaults, with `override` (a YAML file or a mapping) merged over them key by key.
 
         `as_built`: a robot seed (`--as-built SEED`), "none" (`--exact-model`), or None:
-        the override's `as_built.seed` if it names one, else `run_seed` (a run's `--seed`:
-        robot N for seed N) if given, else the default file's (0).
+        the override's `as_built.seed` if it names one, else (with AS_BUILT_BY_DEFAULT)
+        `run_seed` (a run's `--seed`: robot N for seed N) if given, else the default file's
+        (0); without AS_BUILT_BY_DEFAULT, the exact model.
         """
         raw = _read(DEFAULT_FILE)
         extra: Any = {}
@@ -124,8 +130,11 @@ class SimConfig:
             raw = merge(raw, extra, where)
         named = not isinstance(extra.get("as_built", {}), Mapping) or "seed" in extra.get(
             "as_built", {})
-        if as_built is None and run_seed is not None and not named:
-            as_built = run_seed
+        if as_built is None and not named:
+            if not AS_BUILT_BY_DEFAULT:
+                as_built = "none"
+            elif run_seed is not None:
+                as_built = run_seed
         if as_built is not None:
             section = raw.get("as_built")
             base = section if isinstance(section, Mapping) else _read(DEFAULT_FILE)["as_built"]
@@ -281,7 +290,8 @@ def _build(raw: dict) -> SimConfig:
         raise ConfigError("sim config: objects.replace_on_attach must be true or false")
     objects = tuple(_object(name, ob.sub(name)) for name in ob.data if name != "replace_on_attach"
                     and ob.data[name] is not None)
-    integrator = ph.choice("integrator", ("euler", "implicitfast", "implicit", "RK4"))
+    integrator = ph.choice("integrator",
+                           ("euler", "implicitfast", "implicit", "discrete", "RK4"))
     enforce = top.sub("joints").data.get("enforce_assumed")
     if not (isinstance(enforce, list) and all(isinstance(n, str) and n for n in enforce)):
         raise ConfigError("sim config: joints.enforce_assumed must be a list of module names, "

@@ -87,7 +87,7 @@ def test_wire_stretch_is_f_l_over_ea_of_the_real_path(generated, cfg, module, wi
 
 @pytest.mark.parametrize("module", BODY_MODULES)
 def test_an_inextensible_wire_hardly_stretches(generated, cfg, module):
-    """Wire stretch switched off: a seventh of the real wire's at most (a constraint's give)."""
+    """Wire stretch switched off: a twentieth of the real wire's at most (a constraint's give)."""
     # (the rope's impedance: see dwd_sim/assembly.py ROPE_SOLIMP)
     rope = SimConfig.load({"wire": {"axial_stiffness_n": None, "bowden_length_m": BOWDEN_M}},
                           "none")
@@ -95,7 +95,7 @@ def test_an_inextensible_wire_hardly_stretches(generated, cfg, module):
     s = measure.wire_stretch(rope, generated, module, 0, arm=arm)
     assert s.tension_n[1] - s.tension_n[0] > 80.0  # the rope still pulls
     outside = cfg.wire.relay_length_m + (BOWDEN_M if arm else 0.0)
-    assert abs(s.ratio(cfg.wire.axial_stiffness_n, outside)) < 1 / 7
+    assert abs(s.ratio(cfg.wire.axial_stiffness_n, outside)) < 1 / 20
 
 
 def test_the_friction_band_is_the_papers_at_a_slow_and_a_fast_ramp(generated, specs):
@@ -123,7 +123,7 @@ def test_attach_engages_at_every_host_rate(generated, rate_hz):
     arm = ARMS[0]
     factory = plant_factory(arm=arm, config=cfg, generated=generated)
     speed = 2.0
-    with can.Bus(interface="dwd-sim", channel=f"attach-{rate_hz}", clock="lockstep", seed=2,
+    with can.Bus(interface="dwd-sim-inproc", channel=f"attach-{rate_hz}", clock="lockstep", seed=2,
                  tick_s=1.0 / rate_hz, plant_factory=factory, ignore_config=True) as bus:
         plant = bus.unit.plant
         unit = MotorUnitConfig.from_params(plant.motor_unit.params)
@@ -159,7 +159,7 @@ def test_the_reported_torque_is_the_motors_and_the_tension_shows_in_feedback(gen
     arm = ARMS[-1]
     factory = plant_factory(arm=arm, config=cfg, generated=generated)
     tick = 0.002
-    with can.Bus(interface="dwd-sim", channel="torque-truth", clock="lockstep", seed=1,
+    with can.Bus(interface="dwd-sim-inproc", channel="torque-truth", clock="lockstep", seed=1,
                  tick_s=tick, plant_factory=factory, ignore_config=True) as bus:
         plant = bus.unit.plant
         plant.engage_all()
