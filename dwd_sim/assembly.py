@@ -65,9 +65,8 @@ FEATURE_SOLIMP = [0.995, 0.995, 0.001, 0.5, 2.0]
 # The arm-ee feature joins two light pulleys (no rotor behind it), which halves its stiffness
 # at the same impedance; 0.999 gives it about the motor-arm features' 2e6 N/m (0.1 mm at 450 N).
 ARM_EE_SOLIMP = [0.999, 0.999, 0.001, 0.5, 2.0]
-# An inextensible wire is a tendon length limit (impedance 0.999): under the discrete integrator
-# the row is implicit and stays calm on the continuum arm's light units; it stretches a fortieth
-# (continuum arm) to a hundred-and-fortieth (multi-finger gripper) of the real wire.
+# An inextensible wire is a tendon length limit (0.999), implicit under the discrete integrator:
+# calm on the continuum arm's units, it stretches 1/40 (continuum) to 1/140 of the real wire.
 ROPE_SOLIMP = [0.999, 0.999, 0.001, 0.5, 2.0]
 OPEN_BAND_M = 1.0e6  # a feature's band before it engages: never reached
 

@@ -131,7 +131,7 @@ class SimConfig:
         named = not isinstance(extra.get("as_built", {}), Mapping) or "seed" in extra.get(
             "as_built", {})
         if as_built is None and not named:
-            if not AS_BUILT_BY_DEFAULT:
+            if not AS_BUILT_BY_DEFAULT and "as_built" not in extra:
                 as_built = "none"
             elif run_seed is not None:
                 as_built = run_seed

@@ -64,7 +64,13 @@ def imports() -> list[Import]:
         nested_lines = {n.lineno for f in ast.walk(tree)
                         if isinstance(f, ast.FunctionDef | ast.AsyncFunctionDef)
                         for n in ast.walk(f) if isinstance(n, ast.Import | ast.ImportFrom)}
+        # `if TYPE_CHECKING:` imports are for annotations only: never executed, no dependency
+        typing_only = {n.lineno for f in ast.walk(tree) if isinstance(f, ast.If)
+                       and isinstance(f.test, ast.Name) and f.test.id == "TYPE_CHECKING"
+                       for n in ast.walk(f) if isinstance(n, ast.Import | ast.ImportFrom)}
         for node in ast.walk(tree):
+            if getattr(node, "lineno", None) in typing_only:
+                continue
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):

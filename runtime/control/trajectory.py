@@ -51,3 +51,17 @@ class MinJerkMove:
         np.multiply(self._delta, s, out=q_ref)
         q_ref += self.start
         np.multiply(self._delta, ds, out=dq_ref)
+
+
+def shaped_move(start: np.ndarray, goal: np.ndarray, t0_s: float, max_speed: np.ndarray,
+                duration_s: float | None = None) -> MinJerkMove:
+    """The move a duration asks for, never faster than `max_speed` allows.
+
+    A step the arm cannot follow leaves a residual no pose explains (8 mm within 16 ms on
+    the rigid arm asked for 0.05 s), which the safety monitor rightly takes for a fault;
+    stretched to the fastest the description allows, it is a move like any other.
+    """
+    fastest = MinJerkMove.at_speed(start, goal, t0_s, max_speed)
+    if duration_s is None or duration_s <= fastest.duration_s:
+        return fastest
+    return MinJerkMove(start, goal, t0_s, duration_s)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from runtime.control.control_step import ControlStep
-from runtime.control.trajectory import MinJerkMove
+from runtime.control.trajectory import MinJerkMove, shaped_move
 from runtime.core.errors import RefusedCommand
 from runtime.core.notes import Level, Note, NoteSink
 from runtime.model.module import CompiledModule
@@ -178,13 +178,8 @@ class AttachedModule:
                    Level.ERROR if fault else Level.INFO))
 
     def target(self, q: np.ndarray, t_s: float, duration_s: float | None = None) -> float:
-        """Move q_ref to `q` along a minimum-jerk path; returns its duration. CONTROL only.
-
-        A duration shorter than the description's `max_speed` allows is stretched to it:
-        a step the arm cannot follow leaves a residual no pose explains (8 mm within 16 ms
-        on the rigid arm asked for 0.05 s), which the safety monitor rightly takes for a
-        fault; slowed, it is a move like any other.
-        """
+        """Move q_ref to `q` along a minimum-jerk path, no faster than the description's
+        `max_speed` (`shaped_move`); returns its duration. CONTROL only."""
         self._need_control("target")
         lo, hi = self.body.q_lo, self.body.q_hi
         bad = [f"{m.name}={v:g} {m.unit} outside [{m.lo:g}, {m.hi:g}]"
@@ -194,13 +189,8 @@ class AttachedModule:
             raise RefusedCommand(f"{self.name}: target refused: {'; '.join(bad)}")
         step = self.control
         step.command_tension(None)
-        start = step.q_ref.copy()
-        fastest = MinJerkMove.at_speed(start, np.clip(q, lo, hi), t_s,
-                                       self.body.control.max_speed)
-        if duration_s is None or duration_s <= fastest.duration_s:
-            self.move = fastest
-        else:
-            self.move = MinJerkMove(start, q, t_s, duration_s)
+        self.move = shaped_move(step.q_ref.copy(), np.clip(q, lo, hi), t_s,
+                                self.body.control.max_speed, duration_s)
         self.grasp = None
         self.width_goal_m = None
         self._still_since = None
