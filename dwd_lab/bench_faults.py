@@ -21,6 +21,7 @@ from dwd_lab.fault_scenarios import SCENARIOS
 from dwd_lab.fault_suite import MAX_TICKS_TO_FREE, Outcome, run_scenario
 from runtime.core.errors import ConfigError, DwdError
 from runtime.model.catalog import Catalog
+from runtime.session.opening import add_as_built_arguments, as_built_from
 
 PREFERRED = ("rigid_arm", "parallel_gripper")  # the paper's first pair, the quickest set-up
 
@@ -66,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--generated", type=Path, default=Path("generated"))
     ap.add_argument("--rate", type=float, default=500.0, metavar="HZ")
     ap.add_argument("--seed", type=int, default=0)
+    add_as_built_arguments(ap)
     args = ap.parse_args(argv)
     try:
         arm, ee = default_modules(args.generated)
@@ -76,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             try:
                 o = run_scenario(sc, arm, ee, generated=args.generated, seed=args.seed,
-                                 rate_hz=args.rate)
+                                 rate_hz=args.rate, as_built=as_built_from(args))
             except DwdError as exc:  # a scenario that could not run is a row that says why
                 o = Outcome(sc.name, sc.doc, sc.expect)
                 o.fail(f"did not run: {exc}")

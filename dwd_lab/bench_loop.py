@@ -35,7 +35,13 @@ from runtime.core.errors import ConfigError, DwdError
 from runtime.model.catalog import Catalog
 from runtime.operator.commands import execute
 from runtime.recording import Recorder
-from runtime.session.opening import RunOptions, check_bus_rate, open_session
+from runtime.session.opening import (
+    RunOptions,
+    add_as_built_arguments,
+    as_built_from,
+    check_bus_rate,
+    open_session,
+)
 from runtime.session.recording import SessionRecorder
 
 RATES_HZ = (500.0, 800.0, 1000.0)
@@ -73,9 +79,10 @@ def _measure(s: Any, seconds: float, arm: str, ee: str, poses: list) -> dict:
 
 
 def run_rate(rate_hz: float, seconds: float, generated: Path, arm: str, ee: str,
-             log: bool, record_dir: Path | None, bus: str = "sim-realtime") -> list[dict]:
+             log: bool, record_dir: Path | None, bus: str = "sim-realtime",
+             as_built: int | str | None = None) -> list[dict]:
     """One set-up at `rate_hz`, measured without recording, then (record_dir) with it."""
-    opts = RunOptions(bus=bus, rate_hz=rate_hz, generated=generated)
+    opts = RunOptions(bus=bus, rate_hz=rate_hz, generated=generated, as_built=as_built)
     unit = Catalog(generated).motor_unit().unit
     assert unit is not None
     try:
@@ -129,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--generated", type=Path, default=Path("generated"))
     ap.add_argument("--no-record", action="store_true",
                     help="skip the second measurement with the session recorded")
+    add_as_built_arguments(ap)
     args = ap.parse_args(argv)
     try:
         rates = [float(r) for r in args.rates.split(",")]
@@ -143,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         record_dir = None if args.no_record else Path(tmp)
         runs = [run for r in rates for run in run_rate(r, args.seconds, args.generated, arm,
                                                         ee, not args.json, record_dir,
-                                                        args.bus)]
+                                                        args.bus, as_built_from(args))]
     if args.json:
         print(json.dumps({"modules": [arm, ee], "runs": runs}, indent=1))
         return 0

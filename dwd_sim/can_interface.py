@@ -67,8 +67,11 @@ log = logging.getLogger(__name__)
 CLOCKS = ("lockstep", "realtime")
 _OPERATION_CONTROL = int(p.CommType.OPERATION_CONTROL)
 THERMAL_READ_S = 0.01  # how often the unit takes a heat-modelling plant's winding temperatures
+
+
 def plant_factory_named(plant: str | None, sim_config: Any, generated: str,
-                        channel: str = "motor_unit") -> PlantFactory | None:
+                        channel: str = "motor_unit", as_built: int | str | None = None,
+                        seed: int | None = None) -> PlantFactory | None:
     """The plant factory a bus asked for by name (None: the unit's default, SimpleLoad)."""
     if plant is None:
         return registered_plant(channel)
@@ -77,7 +80,8 @@ def plant_factory_named(plant: str | None, sim_config: Any, generated: str,
     if plant == "mujoco":
         from dwd_sim.mujoco_plant import plant_factory  # mujoco only when asked for
 
-        return plant_factory(config=sim_config, generated=generated)
+        return plant_factory(config=sim_config, generated=generated, as_built=as_built,
+                             run_seed=seed)
     raise ValueError(f"dwd-sim plant must be 'mujoco' or 'simple', got {plant!r}")
 
 
@@ -263,6 +267,7 @@ class SimBus(can.BusABC):
         plant_factory: PlantFactory | None = None,
         plant: str | None = None,
         sim_config: Any = None,
+        as_built: int | str | None = None,
         generated: str = "generated",
         velocity_noise_rad_s: float | None = None,
         receive_own_messages: bool = False,
@@ -271,7 +276,8 @@ class SimBus(can.BusABC):
         if clock not in CLOCKS:
             raise ValueError(f"dwd-sim clock must be one of {CLOCKS}, got {clock!r}")
         if plant_factory is None:
-            plant_factory = plant_factory_named(plant, sim_config, generated, str(channel))
+            plant_factory = plant_factory_named(plant, sim_config, generated, str(channel),
+                                                as_built, seed)
         self.channel_name = str(channel)
         self.clock = clock
         #: real-time clock only: how far simulated time trails the wall clock now, and the

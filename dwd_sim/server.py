@@ -73,7 +73,8 @@ class SimServer:
 
     def __init__(self, path: str, *, clock: str = "lockstep", bitrate: int = BITRATE,
                  plant: str | None = "mujoco", generated: str = "generated",
-                 sim_config: str | None = None, **unit: Any) -> None:
+                 sim_config: str | None = None, as_built: int | str | None = None,
+                 **unit: Any) -> None:
         if clock not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
         self.path, self.clock, self.bitrate = path, clock, int(bitrate)
@@ -89,8 +90,10 @@ class SimServer:
         self.bus_busy_s = 0.0  # simulated bus time carried so far
         self._stop = threading.Event()
         self._quit = False
-        self.unit = SimUnit(plant_factory=plant_factory_named(plant, sim_config, generated),
-                            lockstep=self.lockstep, emit=self._emit, **unit)
+        factory = plant_factory_named(plant, sim_config, generated, as_built=as_built,
+                                      seed=unit.get("seed"))
+        self.unit = SimUnit(plant_factory=factory, lockstep=self.lockstep, emit=self._emit,
+                            **unit)
         self.world = SimWorld(self.unit) if hasattr(self.unit.plant, "attach") else None
         self._last_frame_s = time.monotonic()
         self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -330,6 +333,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plant", choices=("mujoco", "simple"), default="mujoco")
     ap.add_argument("--generated", default="generated")
     ap.add_argument("--sim-config", default=None)
+    ap.add_argument("--as-built", default=None, metavar="SEED|none",
+                    help="the simulated robot as built: a robot seed, or none (the exact model); "
+                         "default: the sim config's choice, else the --seed's robot")
     ap.add_argument("--bitrate", type=int, default=BITRATE, help="the simulated bus (bit/s)")
     args = ap.parse_args(argv)
     try:
@@ -338,7 +344,13 @@ def main(argv: list[str] | None = None) -> int:
         raise ConfigError(f"--motor-ids {args.motor_ids!r}: give CAN ids like 1,2,3,4") from None
     if args.bitrate <= 0:
         raise ConfigError(f"--bitrate {args.bitrate}: must be positive")
+    as_built = args.as_built
+    if as_built is not None and as_built != "none":
+        try:
+            as_built = int(as_built)
+        except ValueError:
+            raise ConfigError(f"--as-built {as_built!r}: give a robot seed or none") from None
     server = SimServer(args.socket, clock=args.clock, bitrate=args.bitrate, plant=args.plant,
-                       generated=args.generated, sim_config=args.sim_config,
+                       generated=args.generated, sim_config=args.sim_config, as_built=as_built,
                        tick_s=args.tick_s, seed=args.seed, motor_ids=ids, host_id=args.host_id)
     return server.serve()

@@ -28,7 +28,7 @@ END_TIMEOUT_S = 3.0
 #: options of the simulated robot, as `dwd sim serve` flags
 FLAGS = {"clock": "--clock", "tick_s": "--tick-s", "seed": "--seed", "motor_ids": "--motor-ids",
          "host_id": "--host-id", "plant": "--plant", "generated": "--generated",
-         "sim_config": "--sim-config", "bitrate": "--bitrate"}
+         "sim_config": "--sim-config", "bitrate": "--bitrate", "as_built": "--as-built"}
 
 
 class SimProcess:
