@@ -131,7 +131,7 @@ def prepare(spec: Spec, folder: Path, generator: str, yaml_rel: str) -> Pending:
     if isinstance(spec, MotorUnitSpec):
         manifest["params"] = motor_unit_params(spec)
         return Pending(spec, folder, None, None, manifest, time.perf_counter() - started)
-    model = build(spec)  # the description was validated, actuation included (cli.load_all)
+    model = build(spec)  # the description was validated, actuation included (dwd_codegen.checking)
     functions = module_functions(spec, model)
     cg = ca.CodeGenerator(f"{spec.name}.c", {"casadi_int": _C_INT, "casadi_real": _C_REAL,
                                              "with_header": False, "verbose": False})

@@ -7,11 +7,11 @@ with exit code 2; progress is printed per module.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
+from dwd_codegen.checking import Checked, check_files, shown
 from dwd_codegen.errors import CodegenError, Problem, SpecError
 from runtime.errors import DwdError
 
@@ -19,12 +19,7 @@ DEFAULT_SOURCES = Path("morphologies")
 DEFAULT_OUT = Path("generated")
 
 
-def _shown(path: Path) -> str:
-    try:
-        rel = os.path.relpath(path)
-    except ValueError:
-        return str(path)
-    return str(path) if rel.startswith("..") else rel
+_shown = shown
 
 
 def _files(paths: list[str]) -> list[Path]:
@@ -38,141 +33,59 @@ def _files(paths: list[str]) -> list[Path]:
     return files
 
 
-def load_all(paths: list[Path], actuation: bool, motor_unit: Path | None = None,
-             skipped: list[str] | None = None) -> list:
-    """Load every file, cross-check modules against the motor-unit; raise with all problems.
-
-    The motor-unit is `motor_unit` if given, else the one among `paths` or the
-    `motor_unit.yaml` in a module's own folder; modules with none are appended
-    to `skipped` (their motor-unit cross-checks did not run).
-    """
-    from dwd_codegen import spec as spec_mod
-    from dwd_codegen.checks import check_against_motor_unit
-
-    specs, problems = [], []
-    extra = [motor_unit] if motor_unit and motor_unit.resolve() not in {
-        p.resolve() for p in paths} else []
-    for path in [*paths, *extra]:
-        try:
-            specs.append(spec_mod.load(_shown(path)))
-        except SpecError as exc:
-            problems += exc.problems
-    explicit = None
-    if motor_unit:
-        explicit = next((s for s in specs if s.source == _shown(motor_unit)), None)
-        if isinstance(explicit, spec_mod.MotorUnitSpec):
-            specs = [s for s in specs if s is not explicit]
-        elif explicit is not None:
-            problems.append(Problem(_shown(motor_unit), "kind", "--motor-unit needs a "
-                                    f"motor_unit description, this is kind {explicit.kind}",
-                                    explicit.line_of("kind")))
-    problems += _same_names(specs)
-    units = _units_by_folder(specs, problems)
-    for s in specs:
-        if not isinstance(s, spec_mod.ModuleSpec):
-            continue
-        mu = explicit or units.get(Path(s.source).resolve().parent)
-        if isinstance(mu, spec_mod.MotorUnitSpec):
-            problems += check_against_motor_unit(s, mu)
-        elif mu is None and skipped is not None and not motor_unit:
-            skipped.append(s.source)
-        if actuation:
-            from dwd_codegen.actuation import check_actuation
-            from dwd_codegen.calibration_check import check_calibration
-            from dwd_codegen.model import build
-
-            problems += check_actuation(s, build(s))
-            problems += check_calibration(s, build(s), mu)
-    if problems:
-        raise SpecError(problems)
-    return specs
-
-
-def _same_names(specs: list) -> list[Problem]:
-    """Two descriptions of one name would build into the same generated/<name>/."""
-    first: dict[str, object] = {}
-    problems = []
-    for s in specs:
-        if s.name in first:
-            problems.append(Problem(s.source, "name", f"module '{s.name}' is also described by "
-                                    f"{first[s.name].source}; each description needs its own "
-                                    f"name (it names generated/{s.name}/)", s.line_of("name")))
-        else:
-            first[s.name] = s
-    return problems
-
-
-def _units_by_folder(specs: list, problems: list[Problem]) -> dict:
-    """folder → its motor-unit (from `specs`, else its motor_unit.yaml; False: unreadable)."""
-    from dwd_codegen import spec as spec_mod
-
-    units: dict = {}
-    for s in specs:
-        if isinstance(s, spec_mod.MotorUnitSpec):
-            folder = Path(s.source).resolve().parent
-            if folder in units:
-                problems.append(Problem(s.source, "kind", "a second motor-unit in this folder "
-                                        f"(also {units[folder].source}); keep one, or check "
-                                        "modules with --motor-unit FILE", s.line_of("kind")))
-            else:
-                units[folder] = s
-    for s in specs:
-        folder = Path(s.source).resolve().parent
-        beside = folder / "motor_unit.yaml"
-        if folder in units or not beside.is_file():
-            continue
-        if any(Path(t.source).resolve() == beside.resolve() for t in specs):
-            continue  # that file is a body module; reported by its own checks
-        try:
-            units[folder] = spec_mod.load(_shown(beside))
-        except SpecError as exc:
-            units[folder] = False
-            if not any(p.file == _shown(beside) for p in problems):
-                problems += exc.problems
-    return units
-
-
 _SKIPPED = ("motor-unit cross-checks skipped: no motor_unit.yaml beside it; give "
             "--motor-unit FILE")
 
 
+def _rates(args: argparse.Namespace) -> list[float] | None:
+    if not getattr(args, "rate", None):
+        return None
+    bad = [r for r in args.rate if not 0 < r <= 10000]
+    if bad:
+        raise SpecError([Problem("--rate", "(option)", f"{bad[0]:g} Hz is not a control "
+                                 "rate; give the loop's rate in Hz, e.g. --rate 500")])
+    return args.rate
+
+
+def _print_problems(checked: Checked) -> None:
+    for p in checked.problems:
+        print(p, file=sys.stderr)
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     paths = _files(args.files)
-    skipped: list[str] = []
-    specs = load_all(paths, actuation=True, motor_unit=args.motor_unit, skipped=skipped)
-    if args.rate:
-        from dwd_codegen.rate_check import check_rates
-
-        bad = [r for r in args.rate if not 0 < r <= 10000]
-        if bad:
-            raise SpecError([Problem("--rate", "(option)", f"{bad[0]:g} Hz is not a control "
-                                     "rate; give the loop's rate in Hz, e.g. --rate 500")])
-        lines, problems = check_rates(specs, args.rate)
-        if problems:
-            raise SpecError(problems)
-        for line in lines:
-            print(line)
+    checked = check_files(paths, args.motor_unit, _rates(args))
+    for line in checked.lines:
+        print(line)
+    bad = set(checked.bad_files)
     for path in paths:
-        note = f" ({_SKIPPED})" if _shown(path) in skipped else ""
+        if _shown(path) in bad:
+            continue
+        note = f" ({_SKIPPED})" if _shown(path) in checked.skipped else ""
         print(f"{_shown(path)}: ok{note}")
-    return 0
+    _print_problems(checked)
+    return 2 if checked.problems else 0
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
+    """Build every module that passes the checks; report each one that does not (exit 2)."""
     from dwd_codegen import build as b
 
     t0 = time.perf_counter()
-    skipped: list[str] = []
-    specs = sorted(load_all(_files(args.files), actuation=True, motor_unit=args.motor_unit,
-                            skipped=skipped), key=b.spec_kind_order)
-    for source in skipped:
-        print(f"{source}: note: {_SKIPPED}", file=sys.stderr)
+    paths = _files(args.files)
     generator = b.generator_sha256()
     out = Path(args.out)
+    first = check_files(paths, args.motor_unit, loop=False)
+    stale = {s.name for s in first.specs if args.force or not b.is_current(
+        s, out / s.name, generator)}
+    checked = check_files(paths, args.motor_unit, loop=True, loop_for=stale)
+    specs = sorted(checked.specs, key=b.spec_kind_order)
+    for source in checked.skipped:
+        print(f"{source}: note: {_SKIPPED}", file=sys.stderr)
     pending, current = [], 0
     for spec in specs:
         folder = out / spec.name
-        if not args.force and b.is_current(spec, folder, generator):
+        if spec.name not in stale:
             print(f"{spec.name}: up to date", flush=True)
             current += 1
             continue
@@ -187,6 +100,11 @@ def cmd_generate(args: argparse.Namespace) -> int:
         _report(running.pop(0), b)
     print(f"generated {len(pending)} module(s), {current} up to date, in "
           f"{time.perf_counter() - t0:.1f} s -> {_shown(out)}/", flush=True)
+    if checked.problems:
+        _print_problems(checked)
+        print(f"not generated: {', '.join(checked.bad_files)} (problems above); the others "
+              "were", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -227,8 +145,8 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("files", nargs="*", help="YAML files (default: morphologies/*.yaml)")
     c.add_argument("--motor-unit", type=Path, help=_MOTOR_UNIT_HELP)
     c.add_argument("--rate", type=float, action="append", metavar="HZ",
-                   help="also refuse modules whose gains are unstable at this control rate "
-                        "(repeatable); needs the motor-unit file among the files")
+                   help="check attach's rest poses and stability at this control rate "
+                        "instead of the default 500 Hz (repeatable)")
     c.set_defaults(func=cmd_check)
     bench = sub.add_parser("bench", help="benchmarks that need CasADi (compute)")
     bench.add_argument("what", choices=("compute",))

@@ -1,4 +1,4 @@
-"""`dwd check --rate HZ`: the runtime's stability check, run on the build machine before generating.
+"""Attach's checks (rest poses, stability) run by `dwd check` and `make generate` before generating.
 
 The same check the runtime makes at attach (`runtime.stability`), fed the
 module's CasADi functions instead of its generated library, and the same
@@ -38,39 +38,29 @@ def casadi_evaluator(spec: ModuleSpec) -> Evaluate:
     return evaluate
 
 
-def check_rates(specs: list, rates_hz: list[float]) -> tuple[list[str], list[Problem]]:
-    """One report line per module and rate, and a Problem for every rate refused."""
-    units = [s for s in specs if isinstance(s, MotorUnitSpec)]
-    modules = [s for s in specs if isinstance(s, ModuleSpec)]
+def check_module_rates(spec: ModuleSpec, unit_spec: MotorUnitSpec, ee_slot: int,
+                       rates_hz: list[float]) -> tuple[list[str], list[Problem]]:
+    """One report line per rate the module passes, and a Problem for every rate refused."""
+    unit = MotorUnitConfig.from_params(motor_unit_params(unit_spec))
+    body = BodyParams.from_params(module_params(spec, build(spec)), spec.kind, spec.source)
+    wiring = resolve_wiring(unit, body, ee_slot if spec.kind == "end_effector" else None)
+    evaluate = casadi_evaluator(spec)
     lines: list[str] = []
     problems: list[Problem] = []
-    if not modules:
-        return lines, problems
-    if not units:
-        problems.append(Problem(modules[0].source, "(files)", "--rate needs the motor-unit "
-                                "description too (its rotors and radius): name motor_unit.yaml"))
-        return lines, problems
-    unit = MotorUnitConfig.from_params(motor_unit_params(units[0]))
-    arms = [m for m in modules if m.kind == "arm" and m.ee_mount is not None]
-    ee_slot = arms[0].ee_mount.wire_slot if arms else next(
-        s for s, motor in units[0].slots if motor is not None)
-    for spec in modules:
-        body = BodyParams.from_params(module_params(spec, build(spec)), spec.kind, spec.source)
-        wiring = resolve_wiring(unit, body, ee_slot if spec.kind == "end_effector" else None)
-        evaluate = casadi_evaluator(spec)
-        for rate in rates_hz:
-            gains = loop_gains(body, 1.0 / rate)
-            try:
-                report = check_loop(evaluate, spec.name, body, wiring, gains)
-            except RefusedCommand as exc:
-                problems.append(Problem(spec.source, "control", str(exc),
-                                        _control_line(spec.source)))
-                continue
-            capped = " (capped by the rate)" if np.any(gains.capped) else ""
-            lines.append(f"{spec.name}: stable at {rate:g} Hz: |z| ≤ "
-                         f"{report.spectral_radius:.4f} over {report.poses} rest poses, "
-                         f"bandwidth [{', '.join(f'{b:.3g}' for b in gains.bandwidth_hz)}] Hz"
-                         f"{capped}")
+    for rate in rates_hz:
+        gains = loop_gains(body, 1.0 / rate)
+        try:
+            report = check_loop(evaluate, spec.name, body, wiring, gains)
+        except RefusedCommand as exc:
+            problems.append(Problem(spec.source, "control", str(exc),
+                                    _control_line(spec.source)))
+            continue
+        capped = " (capped by the rate)" if np.any(gains.capped) else ""
+        lines.append(f"{spec.name}: stable at {rate:g} Hz: |z| ≤ "
+                     f"{report.spectral_radius:.4f} over {report.poses} rest poses"
+                     f"{f' ({report.unreachable} corners out of reach)' if report.unreachable else ''}, "
+                     f"bandwidth [{', '.join(f'{b:.3g}' for b in gains.bandwidth_hz)}] Hz"
+                     f"{capped}")
     return lines, problems
 
 

@@ -29,8 +29,8 @@ from runtime.recording import Recorder, timestamped_path
 from runtime.robot import Robot
 from runtime.session import Session
 from runtime.session_recording import SessionRecorder
+from runtime.stability import DEFAULT_RATE_HZ
 
-DEFAULT_RATE_HZ = 500.0
 SIM_BUSES = ("sim", "sim-realtime")
 
 

@@ -20,26 +20,22 @@ the generated library here, CasADi's on the build machine
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from runtime.errors import RefusedCommand
-from runtime.gains import LoopGains, constant_inputs, loop_gains
+from runtime.gains import LoopGains, loop_gains
 from runtime.loop_plants import RestPoint, elastic_plant, rigid_plant
 from runtime.module import CompiledModule
 from runtime.params import BodyParams
+from runtime.rest_poses import (Evaluate, Rest, diagnose, failing, required_poses, rest_at,
+                                rest_poses)
 from runtime.wiring import Wiring
 
-Evaluate = Callable[[str, dict], dict]
+DEFAULT_RATE_HZ = 500.0  # the loop's rate unless `--rate` says otherwise
 MAX_RATE_HZ = 1000.0  # about what one 1 Mbit/s bus carries for four motors
 STABLE_BELOW = 1.0 - 1e-9  # a spectral radius this close to 1 is not asymptotically stable
-INSET = 0.05  # corner poses sit this fraction of the range inside the limits
-# A pose where the tension limits leave more than this share of the rest torque unmet is
-# not a rest pose (the step's integrator holds there too: SAT_FRACTION in dwd_codegen/control)
-UNMET_AT_REST = 0.05
 KD_CANDIDATES = (0.1, 0.2, 0.4, 0.8, 1.6, 3.2)  # N m s/rad a refusal tries (RS00: ≤ 5)
 
 
@@ -53,7 +49,7 @@ class StabilityReport:
     worst_q: np.ndarray
     bandwidth_hz: np.ndarray  # what the step runs with (after the rate's cap)
     poses: int  # rest poses checked
-    unreachable: int  # poses the tension limits cannot hold (no rest there to be stable about)
+    unreachable: int  # corners the tension limits cannot hold (no rest there to be stable about)
 
     @property
     def stable(self) -> bool:
@@ -71,6 +67,10 @@ def check_rate(module: CompiledModule, wiring: Wiring, period_s: float,
 
 def check_loop(evaluate: Evaluate, name: str, body: BodyParams, wiring: Wiring,
                gains: LoopGains) -> StabilityReport:
+    """Refused first where a rest pose cannot be held (no gain changes that), then if unstable."""
+    bad = failing(evaluate, body, wiring, gains, required_poses(body))
+    if bad:
+        raise RefusedCommand(diagnose(evaluate, name, body, wiring, gains, bad))
     report = closed_loop(evaluate, name, body, wiring, gains)
     if not report.stable:
         raise RefusedCommand(refusal(evaluate, name, body, wiring, gains, report))
@@ -81,7 +81,8 @@ def closed_loop(evaluate: Evaluate, name: str, body: BodyParams, wiring: Wiring,
                 gains: LoopGains) -> StabilityReport:
     worst, worst_q, checked, skipped = -1.0, body.calibration.q0, 0, 0
     for q in rest_poses(body):
-        z = loop_matrix(evaluate, body, wiring, gains, q)
+        rest = rest_at(evaluate, body, wiring, gains, q)
+        z = loop_matrix(evaluate, body, wiring, gains, rest) if rest.holds else None
         if z is None:
             skipped += 1
             continue
@@ -156,24 +157,14 @@ def _rates_above(rate_hz: float) -> list[float]:
     return out
 
 
-def rest_poses(body: BodyParams) -> list[np.ndarray]:
-    """The centre, the calibration pose and every corner, inset from the limits."""
-    lo, hi = body.q_lo, body.q_hi
-    inner_lo, inner_hi = lo + INSET * (hi - lo), hi - INSET * (hi - lo)
-    poses = [(lo + hi) / 2, np.clip(body.calibration.q0, inner_lo, inner_hi)]
-    for corner in itertools.product((0, 1), repeat=len(lo)):
-        poses.append(np.where(np.array(corner) == 1, inner_hi, inner_lo))
-    return poses
-
-
 def loop_matrix(evaluate: Evaluate, body: BodyParams, wiring: Wiring, gains: LoopGains,
-                q: np.ndarray) -> np.ndarray | None:
+                rest: Rest) -> np.ndarray:
     """The closed loop's map z_k → z_{k+1} about rest at q, z = [δx, δ∫, δT_k, δv_k, δT_{k−1}].
 
     δx is the plant's state (`runtime.loop_plants`): elastic wires where the
     description gives their EA (`control.estimator.wire_stretch`), stiff ones
-    otherwise. None where the module cannot rest at q (the tension limits leave
-    its rest torque unmet): there the loop is saturated, not linear.
+    otherwise. `rest` is the step at rest at q (`runtime.rest_poses`), a pose the
+    tension limits hold: where they do not, the loop is saturated, not linear.
 
     T_k is the motor torque applied over [t_k, t_{k+1}): computed at tick k−1.
     The angles sampled at t_k were measured under T_{k−1}: it stretches the wires
@@ -182,20 +173,9 @@ def loop_matrix(evaluate: Evaluate, body: BodyParams, wiring: Wiring, gains: Loo
     nq, nw = len(body.masters), len(body.wires)
     r, sgn = wiring.radius_m, wiring.sign
     motor = 1.0 / (sgn * r)  # f = T / (sign·r); θ = −l / (sign·r)
-    const = constant_inputs(body, wiring, gains)
-    comp, extra = np.asarray(const["compliance"], float), np.asarray(const["l_extra"], float)
-    f = np.array(body.calibration.tension_n, dtype=float)
-    x: dict = {**const, "omega": np.zeros(nw), "l0": np.zeros(nw), "q_prev": q, "q_ref": q,
-               "dq_ref": np.zeros(nq), "integ": np.zeros(nq), "dt": gains.period_s,
-               "tension_mode": 0.0, "f_cmd": wiring.f_min_n}
-    for _ in range(3):  # rest: the tensions that hold q, and the stretch they cause
-        h = _vec(evaluate("loaded_lengths", {"q": q, "strain": comp * f, "l_extra": extra})["l"])
-        x.update(theta=-h * motor, theta0=-h * motor, f_applied=f, f_sent=f)
-        rest = evaluate("step", x)
-        f = _vec(rest["f_ref"])
-    tau, unmet = _vec(rest["tau_ref"]), _vec(rest["tau_unmet"])
-    if np.any(np.abs(unmet) > UNMET_AT_REST * np.abs(tau) + 1e-9):
-        return None
+    q, x, f = rest.q, rest.x, rest.f
+    comp = np.asarray(x["compliance"], float)
+    extra = np.asarray(x["l_extra"], float)
 
     def d_step(key: str, delta: float) -> list[np.ndarray]:
         """∂T_ref, ∂omega_ref and ∂integ_next by x[key], by central differences."""
@@ -214,11 +194,11 @@ def loop_matrix(evaluate: Evaluate, body: BodyParams, wiring: Wiring, gains: Loo
 
     by_theta, by_omega = d_step("theta", 1e-4), d_step("omega", 1e-3)
     by_integ, by_f = d_step("integ", 1e-3), d_step("f_applied", 1e-2)
-    kd = _vec(rest["kd_ref"])
+    kd = _vec(rest.out["kd_ref"])
     point = RestPoint(
         q, f, _mat(evaluate("G", {"q": q})["G"], nq), _vec(evaluate("H", {"q": q})["l"]),
         _stiffness(evaluate, q, f, body), _mat(evaluate("damping", {"q": q})["D"], nq), r, sgn,
-        float(const["rotor_inertia"]), comp, extra, kd)
+        float(x["rotor_inertia"]), comp, extra, kd)
     m_links = _mat(evaluate("inertia", {"q": q, "rotor_inertia": 0.0, "radius": r})["M"], nq)
     stretch = body.control.wire_stretch
     if stretch is None:

@@ -214,6 +214,7 @@ def test_every_module_is_stable_from_50_hz_to_1_khz(name, compiled, generated, s
     """|z| < 1 at every rate and rest pose; the runtime's own check agrees to 1e-6
     (elastic wires where the description gives their EA, stiff ones otherwise)."""
     from runtime.control_step import ControlStep
+    from runtime.rest_poses import rest_at
     from runtime.stability import generated_evaluator, loop_matrix
 
     module = compiled[name]
@@ -230,7 +231,8 @@ def test_every_module_is_stable_from_50_hz_to_1_khz(name, compiled, generated, s
             checked += 1
             rho = np.max(np.abs(np.linalg.eigvals(Z)))
             assert rho < 1.0, (name, rate, q, rho)
-            ours = loop_matrix(evaluate, module.body, wiring, control.gains, q)
+            rest = rest_at(evaluate, module.body, wiring, control.gains, q)
+            ours = loop_matrix(evaluate, module.body, wiring, control.gains, rest)
             rho_ours = np.max(np.abs(np.linalg.eigvals(ours)))
             assert rho_ours == pytest.approx(rho, abs=1e-6), (name, rate, q)
         assert checked >= 3, (name, rate)
