@@ -69,10 +69,10 @@ def check_calibration(spec: ModuleSpec, model: WireModel,
     others = -gravity - elastic  # generalised force of gravity and the springs
     problems: list[Problem] = []
     if side.any():
-        problems += _stops(spec, g_mat, others, f, friction, side)
+        problems += _stops(spec, g_mat, others, f, friction, side, _limits(spec, motor_unit))
     interior = side == 0.0
     if interior.any():
-        problems += _equilibrium(spec, stiffness, -g_mat.T @ f + others, interior)
+        problems += _equilibrium(spec, stiffness, -g_mat.T @ f + others, interior, lo, hi)
     return [_located(spec, p) for p in problems]
 
 
@@ -87,8 +87,17 @@ def _at(model: WireModel, q0: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, ..
     return g_mat, gravity.ravel(), elastic.ravel(), stiffness
 
 
+def _limits(spec: ModuleSpec, motor_unit: Spec | None) -> tuple[float, float]:
+    """The module's own tension limits (the motor-unit's where it gives none)."""
+    unit_lo, unit_hi = ((motor_unit.tension_min_n, motor_unit.tension_max_n)
+                        if isinstance(motor_unit, MotorUnitSpec) else (5.0, 450.0))
+    return (spec.tension_min_n if spec.tension_min_n is not None else unit_lo,
+            spec.tension_max_n if spec.tension_max_n is not None else unit_hi)
+
+
 def _stops(spec: ModuleSpec, g_mat: np.ndarray, others: np.ndarray, f: np.ndarray,
-           friction: Callable[[np.ndarray], np.ndarray], side: np.ndarray) -> list[Problem]:
+           friction: Callable[[np.ndarray], np.ndarray], side: np.ndarray,
+           limits: tuple[float, float]) -> list[Problem]:
     approach = g_mat @ side  # each wire's length change as the module moves toward its stops
     sense = np.sign(approach)  # −1: wound in (arrives with less), +1: paid out (pulls with more)
 
@@ -107,7 +116,7 @@ def _stops(spec: ModuleSpec, g_mat: np.ndarray, others: np.ndarray, f: np.ndarra
 
     if holds(f):
         return []
-    fix = _fix(spec, holds, f)
+    fix = _fix(spec, holds, f, sense, limits)
     wires, rest, needed = by_wires(f), side * others, need(f)
     problems = []
     for j in np.nonzero(at_stop)[0]:
@@ -125,11 +134,21 @@ def _stops(spec: ModuleSpec, g_mat: np.ndarray, others: np.ndarray, f: np.ndarra
     return problems
 
 
-def _fix(spec: ModuleSpec, holds: Callable[[np.ndarray], bool], f: np.ndarray) -> str:
-    """The one wire whose tension, raised or lowered, holds every stop with the least change."""
+def _fix(spec: ModuleSpec, holds: Callable[[np.ndarray], bool], f: np.ndarray,
+         sense: np.ndarray, limits: tuple[float, float]) -> str:
+    """The one wire whose tension, raised or lowered within the module's limits, holds every
+    stop with the least change.
+
+    A wire wound in on the way to the stops keeps at least the module's minimum (it
+    arrives with less); one paid out arrives with more and may calibrate below it.
+    """
+    lo_n, hi_n = limits
     best: tuple[float, str] | None = None
     for w, wire in enumerate(spec.wires):
-        for target in (max(4.0 * f[w], 4000.0), 0.01 * f[w]):
+        floor = lo_n if sense[w] <= 0 else 0.1
+        for target in (hi_n, floor):
+            if (target - f[w]) * (1 if target == hi_n else -1) <= 0:
+                continue  # already at that end
             trial = f.copy()
             trial[w] = target
             if not holds(trial):
@@ -139,29 +158,39 @@ def _fix(spec: ModuleSpec, holds: Callable[[np.ndarray], bool], f: np.ndarray) -
                 trial[w] = 0.5 * (good + bad)
                 good, bad = (trial[w], bad) if holds(trial) else (good, trial[w])
             raise_it = good > f[w]
-            value = np.ceil(good) if raise_it else np.floor(10 * good) / 10
-            top = spec.tension_max_n
-            note = f", above the module's {top:g} N limit" if top and value > top else ""
+            value = min(hi_n, np.ceil(good)) if raise_it else max(floor, np.floor(10 * good) / 10)
+            below = (f" (below the {lo_n:g} N minimum: it is paid out and arrives taut)"
+                     if not raise_it and value < lo_n else "")
             text = (f"{'raise' if raise_it else 'lower'} calibration.tension_n {wire.name} to "
-                    f"{'at least' if raise_it else 'at most'} {value:g} N (declared {f[w]:g} N"
-                    f"{note})")
+                    f"{'at least' if raise_it else 'at most'} {value:g} N (declared {f[w]:g} N)"
+                    f"{below}")
             change = abs(np.log(good / f[w]))
             if best is None or change < best[0]:
                 best = (change, text)
     if best is None:
-        return "no single wire's tension can hold it there; change q0 or the routing"
+        return (f"no single wire's tension within the module's limits [{lo_n:g}, {hi_n:g}] N "
+                "holds it there: change q0, the springs or the routing")
     return best[1]
 
 
 def _equilibrium(spec: ModuleSpec, stiffness: np.ndarray, q_force: np.ndarray,
-                 interior: np.ndarray) -> list[Problem]:
+                 interior: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list[Problem]:
     k = stiffness[np.ix_(interior, interior)]
     names = [m.name for m, inside in zip(spec.masters, interior, strict=True) if inside]
     if np.any(np.linalg.eigvalsh(0.5 * (k + k.T)) <= 0):
+        stops = "; ".join(f"{spec.masters[j].name} at {lo[j]:g} or {hi[j]:g}"
+                          for j in np.nonzero(interior)[0])
+        k_text = ", ".join(f"{v:.3g}" for v in np.diag(k))
+        if spec.calibration.method == "joint_limit":
+            advice = (f"method joint_limit needs q0 on a stop ({stops}), pressed there by the "
+                      "tensions, or tensions light enough that gravity and springs hold it")
+        else:
+            advice = (f"put q0 on a stop ({stops}) and calibrate against it (method: "
+                      "joint_limit), or lighten the tensions")
         return [Problem(spec.source, "calibration.q0",
                         f"q0 is not a stable rest pose for {', '.join(names)}: gravity, springs "
-                        "and the declared tensions do not pull the module back to it when moved; "
-                        "calibrate against joint limits instead (method: joint_limit)")]
+                        "and the declared tensions do not pull the module back to it when moved "
+                        f"(restoring stiffness {k_text} N m/rad, needs > 0); {advice}")]
     offset = np.linalg.solve(k, np.asarray(q_force).ravel()[interior])
     problems = []
     masters = [m for m, inside in zip(spec.masters, interior, strict=True) if inside]

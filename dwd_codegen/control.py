@@ -15,6 +15,7 @@ import casadi as ca
 
 from dwd_codegen.model import WireModel
 from dwd_codegen.solvers import box_qp, box_qp_kkt_ok
+from runtime.rest_poses import REST_OFFSET, UNMET_SHARE
 
 MU0 = 1e-9        # initial Levenberg-Marquardt damping, relative to trace(GᵀG)/n
 QP_FEAS_TOL = 1e-9  # N: how far a free candidate may overshoot a bound before it is refused
@@ -23,8 +24,11 @@ KKT_TOL = 1e-9
 # norms, each a handful of flops. Cost differences below what it implies are noise.
 COST_NOISE_ULPS = 16
 EPS = 2.220446049250313e-16
-SAT_FRACTION = 0.05  # τ_ref unmet by more than this share counts as saturation (the QP's own
-SAT_FLOOR = 1e-9     # trade-off leaves 1/(1 + Λ σ²(G)) of it, ≪ 5 % with the shipped Λ)
+# τ_ref unmet by more than this share, and more than the torque that moves the pose by
+# REST_OFFSET against the loop's stiffness M·ω², counts as saturation: the rest test's bound
+# (runtime/rest_poses.py), so a pose that passes it runs with its integral action
+SAT_FRACTION = UNMET_SHARE
+SAT_FLOOR = 1e-12
 
 
 def loaded_lengths(model: WireModel) -> ca.Function:
@@ -160,20 +164,20 @@ def integrator(model: WireModel) -> ca.Function:
     """Conditional integration: add the step unless it would wind up a torque that goes unmet.
 
     A master's integrator holds while the QP leaves more than SAT_FRACTION of its
-    τ_ref unmet (tension limits) in the direction the step would push, and in
-    tension mode (`hold`); it is clamped to ±i_limit either way.
+    τ_ref, and more than `unmet_floor`, unmet (tension limits) in the direction the
+    step would push, and in tension mode (`hold`); it is clamped to ±i_limit either way.
     """
     nq = model.q.numel()
-    integ, step, tau, unmet, limit = (ca.SX.sym(n, nq) for n in (
-        "integ", "integ_step", "tau_ref", "tau_unmet", "i_limit"))
+    integ, step, tau, unmet, limit, floor = (ca.SX.sym(n, nq) for n in (
+        "integ", "integ_step", "tau_ref", "tau_unmet", "i_limit", "unmet_floor"))
     hold = ca.SX.sym("hold")
-    saturated = ca.logic_and(ca.fabs(unmet) > SAT_FRACTION * ca.fabs(tau) + SAT_FLOOR,
+    saturated = ca.logic_and(ca.fabs(unmet) > SAT_FRACTION * ca.fabs(tau) + floor + SAT_FLOOR,
                              unmet * step > 0)
     held = ca.logic_or(hold, saturated)
     nxt = ca.fmin(ca.fmax(integ + ca.if_else(held, 0, step), -limit), limit)
-    return ca.Function("integrator", [integ, step, tau, unmet, limit, hold], [nxt, held],
-                       ["integ", "integ_step", "tau_ref", "tau_unmet", "i_limit", "hold"],
-                       ["integ_next", "held"])
+    return ca.Function("integrator", [integ, step, tau, unmet, limit, hold, floor], [nxt, held],
+                       ["integ", "integ_step", "tau_ref", "tau_unmet", "i_limit", "hold",
+                        "unmet_floor"], ["integ_next", "held"])
 
 
 def motor_damping(model: WireModel) -> ca.Function:
@@ -262,7 +266,7 @@ def measured_lengths(theta: Sym, omega: Sym, theta0: Sym, radius: Sym, sign: Sym
     return l, -wind * omega, wind
 
 
-def step(model: WireModel, fns: dict[str, ca.Function]) -> ca.Function:
+def step(model: WireModel, fns: dict[str, ca.Function], offsets: list[float]) -> ca.Function:
     """One tick: motor angles → q̂ → dq̂ → τ_ref → f_ref → motor torques, fused for one C call.
 
     In tension mode (end-effectors) the commanded tension `f_cmd`, clamped to the
@@ -280,7 +284,7 @@ def step(model: WireModel, fns: dict[str, ca.Function]) -> ca.Function:
     strain = x["compliance"] * x["f_applied"]
     q_hat, residual, iterations, converged = fns["estimator"](
         l, x["l0"], x["q_prev"], x["q_lo"], x["q_hi"], x["tol"], strain, x["l_extra"])
-    post = _after_estimate(model, fns, sizes)
+    post = _after_estimate(model, fns, sizes, offsets)
     rest = {"dl": dl, "strain": strain, "wind": wind}
     T_ref, dq_hat, f_ref, tau_ref, integ, tau_unmet, qp_ok, held, omega_ref, kd_ref = post(
         q_hat, *[rest[n] if n in rest else x[n] for n in POST_INPUTS[1:]])
@@ -296,7 +300,7 @@ POST_INPUTS = ("q_hat", "dl", "strain", "wind", "q_ref", "dq_ref", "integ", "dt"
 
 
 def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
-                    sizes: dict[str, int]) -> ca.Function:
+                    sizes: dict[str, int], offsets: list[float]) -> ca.Function:
     """Velocity, inertia, follower, QP, integrator, torques and motor damping as one SX function.
 
     The same functions the tests check one by one, inlined and with common
@@ -315,7 +319,9 @@ def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
     f_cmd = ca.fmin(ca.fmax(x["f_cmd"], x["f_min"]), x["f_max"])
     f_ref = ca.if_else(mode, f_cmd, f_qp)
     unmet = tau_ref + G.T @ f_ref
-    integ, held = fns["integrator"](x["integ"], integ_step, tau_ref, unmet, x["i_limit"], mode)
+    floor = ca.DM(offsets) * ca.diag(M) * x["omega_n"] ** 2  # the rest test's floor
+    integ, held = fns["integrator"](x["integ"], integ_step, tau_ref, unmet, x["i_limit"], mode,
+                                    floor)
     omega_ref, kd_ref = fns["motor_damping"](G, x["dq_ref"], x["q_ref"] - q, x["omega_n"],
                                              x["zeta"], x["strain"], x["wind"], x["kd_motor"],
                                              mode)
@@ -325,8 +331,10 @@ def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
                        [ca.cse(o) for o in outputs])
 
 
-def control_functions(model: WireModel, max_iter: int) -> list[ca.Function]:
+def control_functions(model: WireModel, max_iter: int,
+                      joint_types: tuple[str, ...]) -> list[ca.Function]:
+    """`joint_types`: each master's (revolute | prismatic), for the integrator's floor."""
     fns = {f.name(): f for f in (loaded_lengths(model), inertia(model),
                                  estimator(model, max_iter), velocity(model), follower(model),
                                  tension_qp(model), integrator(model), motor_damping(model))}
-    return [*fns.values(), step(model, fns)]
+    return [*fns.values(), step(model, fns, [REST_OFFSET[t] for t in joint_types])]

@@ -28,5 +28,6 @@ def module_functions(spec: ModuleSpec, model: WireModel) -> list[ca.Function]:
         fn("points", {"p_module": model.points}),
         fn("joints", {"q_joint": model.joint_values}),
         fn("damping", {"D": model.damping}),
-        *control_functions(model, spec.control.est_max_iter),
+        *control_functions(model, spec.control.est_max_iter,
+                           tuple(m.type for m in spec.masters)),
     ]

@@ -56,9 +56,10 @@ def check_module_rates(spec: ModuleSpec, unit_spec: MotorUnitSpec, ee_slot: int,
                                     _control_line(spec.source)))
             continue
         capped = " (capped by the rate)" if np.any(gains.capped) else ""
+        out_of_reach = f" ({report.unreachable} corners out of reach)" if report.unreachable else ""
         lines.append(f"{spec.name}: stable at {rate:g} Hz: |z| ≤ "
                      f"{report.spectral_radius:.4f} over {report.poses} rest poses"
-                     f"{f' ({report.unreachable} corners out of reach)' if report.unreachable else ''}, "
+                     f"{out_of_reach}, "
                      f"bandwidth [{', '.join(f'{b:.3g}' for b in gains.bandwidth_hz)}] Hz"
                      f"{capped}")
     return lines, problems

@@ -29,8 +29,15 @@ from runtime.gains import LoopGains, loop_gains
 from runtime.loop_plants import RestPoint, elastic_plant, rigid_plant
 from runtime.module import CompiledModule
 from runtime.params import BodyParams
-from runtime.rest_poses import (Evaluate, Rest, diagnose, failing, required_poses, rest_at,
-                                rest_poses)
+from runtime.rest_poses import (
+    Evaluate,
+    Rest,
+    diagnose,
+    failing,
+    required_poses,
+    rest_at,
+    rest_poses,
+)
 from runtime.wiring import Wiring
 
 DEFAULT_RATE_HZ = 500.0  # the loop's rate unless `--rate` says otherwise

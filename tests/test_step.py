@@ -24,8 +24,10 @@ def control_step(loaded, name, period_s=0.002):
                        period_s=period_s)
 
 
-def composed_tick(sym, x):
-    """The tick written out in Python from the symbolic CasADi functions."""
+def composed_tick(sym, x, offsets):
+    """The tick written out in Python from the symbolic CasADi functions.
+
+    `offsets`: per master the pose offset of the integrator's floor (REST_OFFSET)."""
     r, sign, g = x["radius"], x["sign"], x["growth"]
     turned = x["theta"] - x["theta0"]
     l = -r * sign * x["theta"] - 0.5 * g * turned ** 2
@@ -42,8 +44,9 @@ def composed_tick(sym, x):
     f_cmd = np.clip(x["f_cmd"], x["f_min"], x["f_max"])
     f = f_cmd if x["tension_mode"] else np.array(f_qp).ravel()
     unmet = np.array(tau).ravel() + G.T @ f
+    floor = offsets * np.diag(np.array(M)) * np.asarray(x["omega_n"]) ** 2  # the rest floor
     integ, held = sym["integrator"](x["integ"], step, tau, unmet, x["i_limit"],
-                                    x["tension_mode"])
+                                    x["tension_mode"], floor)
     # the motor's set-point: the wire speed of q̇_ref + ω/(2ζ)·e, wound at r·sign + g·(θ − θ0)
     dq_set = x["dq_ref"] + x["omega_n"] / (2 * x["zeta"]) * (x["q_ref"] - np.array(q_hat).ravel())
     omega_ref = -(G @ dq_set) / (1 + strain) / (r * sign + g * turned)
@@ -61,8 +64,10 @@ def composed_tick(sym, x):
 def test_step_matches_the_composed_symbolic_tick(name, loaded, specs):
     from dwd_codegen.functions import module_functions
     from dwd_codegen.model import build
+    from runtime.rest_poses import REST_OFFSET
 
     sym = {f.name(): f for f in module_functions(specs[name], build(specs[name]))}
+    offsets = np.array([REST_OFFSET[m.type] for m in specs[name].masters])
     step = control_step(loaded, name)
     fn = step.module["step"]
     params = step.step  # what ControlStep wrote into its binding: gains, limits, wiring
@@ -92,7 +97,7 @@ def test_step_matches_the_composed_symbolic_tick(name, loaded, specs):
             x["growth"] = np.array([1.6e-5])
         got = dict(zip(fn.output_names, (np.array(o, copy=True) for o in fn(*x.values())),
                        strict=True))
-        want = composed_tick(sym, x)
+        want = composed_tick(sym, x, offsets)
         for key, value in want.items():
             value = np.array(ca.DM(value)).ravel() if not np.isscalar(value) else np.array(
                 [value])
@@ -173,13 +178,15 @@ def test_a_saturated_integrator_still_unwinds(loaded):
     integ, limit = np.array([1.5, -1.5]), np.array([2.0, 2.0])
     tau, unmet = np.array([3.0, -3.0]), np.array([1.0, -1.0])  # a third unmet, both ways
     winding = np.array([0.1, -0.1])
-    nxt, held = integrator(integ, winding, tau, unmet, limit, 0.0)
+    nxt, held = integrator(integ, winding, tau, unmet, limit, 0.0, np.zeros(2))
     assert np.array_equal(held, [1.0, 1.0]) and np.array_equal(nxt, integ)
-    nxt, held = integrator(integ, -winding, tau, unmet, limit, 0.0)
+    nxt, held = integrator(integ, -winding, tau, unmet, limit, 0.0, np.zeros(2))
     assert np.array_equal(held, [0.0, 0.0]) and np.allclose(nxt, integ - winding)
-    nxt, held = integrator(integ, winding, tau, 0.01 * unmet, limit, 0.0)  # 0.3 %: delivered
+    nxt, held = integrator(integ, winding, tau, 0.01 * unmet, limit, 0.0,
+                             np.zeros(2))  # 0.3 %: delivered
     assert np.array_equal(held, [0.0, 0.0]) and np.allclose(nxt, integ + winding)
-    nxt, held = integrator(integ, -winding, tau, 0.01 * unmet, limit, 1.0)  # tension mode
+    nxt, held = integrator(integ, -winding, tau, 0.01 * unmet, limit, 1.0,
+                             np.zeros(2))  # tension mode
     assert np.array_equal(held, [1.0, 1.0]) and np.array_equal(nxt, integ)
 
 

@@ -1,0 +1,237 @@
+"""Modules nobody tuned for: what `dwd check` accepts attaches, calibrates and tracks; what it
+refuses is refused with the pose, the wire or spring and the shortfall in one line.
+
+The descriptions in tests/data/modules/ were written for these tests, of other
+topologies than the shipped ones: a 1-DOF pendulum arm, a 2-DOF pan-tilt arm on
+three wires with helical segments, a prismatic slide (zero rest force at every
+pose) and a spring-return hook end-effector. Variants that cannot be controlled
+are made from them here by changing one physical number.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+DATA = Path(__file__).resolve().parent / "data" / "modules"
+MODULES = tuple(sorted(p.stem for p in DATA.glob("*.yaml") if p.stem != "motor_unit"))
+ARMS = tuple(n for n in MODULES
+             if yaml.safe_load((DATA / f"{n}.yaml").read_text())["kind"] == "arm")
+END_EFFECTORS = tuple(n for n in MODULES if n not in ARMS)
+
+
+def _check(capsys, *files: Path) -> tuple[int, str, str]:
+    from dwd_codegen.cli import main
+
+    capsys.readouterr()
+    code = main(["check", *map(str, files)])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _variant(tmp_path: Path, name: str, old: str, new: str) -> Path:
+    """A copy of a test description with one number changed, beside the motor-unit."""
+    shutil.copy(DATA / "motor_unit.yaml", tmp_path / "motor_unit.yaml")
+    text = (DATA / f"{name}.yaml").read_text()
+    assert text.count(old) == 1, old
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> Path:
+    """Every test description checked and generated (with the motor-unit) into a tmp folder."""
+    from dwd_codegen.cli import main
+
+    out = tmp_path_factory.mktemp("generated")
+    files = [str(DATA / "motor_unit.yaml"), *(str(DATA / f"{n}.yaml") for n in MODULES)]
+    assert main(["check", *files]) == 0  # check ok ...
+    assert main(["generate", "--out", str(out), *files]) == 0
+    return out
+
+
+# -- fast: the check's diagnoses ---------------------------------------------------------------
+
+def test_every_test_module_passes_dwd_check_with_attach_checks(capsys):
+    code, out, err = _check(capsys, *(DATA / f"{n}.yaml" for n in MODULES))
+    assert code == 0, err
+    for name in MODULES:  # attach's checks ran at the default rate, the motor-unit beside them
+        assert re.search(rf"^{name}: stable at 500 Hz", out, re.M), out
+    assert "gains unstable" not in out + err
+
+
+def test_a_heavy_arm_is_refused_with_pose_wire_and_shortfall_in_one_line(tmp_path, capsys):
+    """3 kg at 0.3 m on wires limited to 60 N: the corners cannot be held, whatever the gains."""
+    path = _variant(tmp_path, "one_dof_arm",
+                    "mass: {kg: 0.30, com: [0, 0, -0.10]", "mass: {kg: 3.0, com: [0, 0, -0.30]")
+    text = path.read_text().replace("name: one_dof_arm\n",
+                                    "name: one_dof_arm\ntension_limit_n: {min: 5.0, max: 60.0}\n")
+    path.write_text(text)
+    code, _, err = _check(capsys, path)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, lines
+    line = lines[0]
+    assert line.startswith(f"{path}:") and "gains unstable" not in line
+    pose = re.search(r"cannot rest at \[swing (-?[\d.]+)\]", line)
+    assert pose and abs(float(pose.group(1))) == pytest.approx(0.63, abs=0.01)
+    short = re.search(r"leave ([\d.]+) N m of swing's ([\d.]+) N m unmet", line)
+    assert short, line
+    # the gravity torque there, computed here: m g l sin q
+    assert float(short.group(2)) == pytest.approx(3.0 * 9.81 * 0.30 * np.sin(0.63), rel=0.05)
+    assert re.search(r"w_(left|right) at the 60 N maximum", line)
+    want = re.search(r"tension maximum of ≥ (\d+) N", line)
+    assert want and 60 < float(want.group(1)) <= 600
+    assert re.search(r"narrow swing's range to \[", line)
+    # the advice holds: with the maximum it names, the same description passes
+    fixed = text.replace("max: 60.0", f"max: {min(450.0, float(want.group(1))):g}")
+    path.write_text(fixed)
+    if float(want.group(1)) <= 450:
+        assert _check(capsys, path)[0] == 0
+
+
+def test_a_hook_whose_spring_overpowers_its_wire_is_refused_naming_the_spring(tmp_path, capsys):
+    """A spring ten times stiffer: at the curled end its torque exceeds 120 N on the wire."""
+    path = _variant(tmp_path, "hook", "stiffness: 0.5,", "stiffness: 5.0,")
+    code, _, err = _check(capsys, path)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, lines
+    line = lines[0]
+    assert "cannot rest at [curl 1.14]" in line and "gains unstable" not in line
+    spring = re.search(r"the springs ask ([\d.]+) N m", line)
+    assert spring and float(spring.group(1)) == pytest.approx(5.0 * (1.14 + 0.8), rel=0.02)
+    assert "w_curl at the 120 N maximum" in line
+    assert re.search(r"leave [\d.]+ N m of curl's", line)
+
+
+def test_a_hook_with_too_small_a_lambda_is_told_the_lambda_that_does(tmp_path, capsys):
+    """The QP's regularisation leaves too much unmet: the check names a lambda, and it works."""
+    path = _variant(tmp_path, "hook", "lambda: 1.0e6", "lambda: 1.0e2")
+    code, _, err = _check(capsys, path)
+    assert code == 2 and "gains unstable" not in err
+    lam = re.search(r"raise control.lambda to ([\d.e+]+) \(now 100\)", err)
+    assert lam, err
+    path.write_text(path.read_text().replace("lambda: 1.0e2", f"lambda: {lam.group(1)}"))
+    assert _check(capsys, path)[0] == 0
+
+
+def test_zero_rest_torque_is_not_refused_for_the_qps_own_remainder(capsys):
+    """The slide rests with no force anywhere and the pan-tilt's yaw at its centre: the
+    regularisation's remainder there is under the absolute floor, not 5 % of zero."""
+    code, out, err = _check(capsys, DATA / "linear_slide.yaml", DATA / "pan_tilt_arm.yaml")
+    assert code == 0, err
+
+
+def test_joint_limit_calibration_says_where_q0_must_be(tmp_path, capsys):
+    path = _variant(tmp_path, "pan_tilt_arm", "tension_n: {w_yaw: 40, w_up: 5, w_down: 5}",
+                    "tension_n: {w_yaw: 40, w_up: 40, w_down: 40}")
+    code, _, err = _check(capsys, path)
+    assert code == 2
+    assert "method joint_limit needs q0 on a stop (pitch at -0.5 or 0.5)" in err
+    assert "(method: joint_limit)" not in err  # not sent to the method it already uses
+
+
+def test_calibration_advice_stays_within_the_modules_tension_limits(tmp_path, capsys):
+    """A wire wound in on the way to the stop is never told to go below the minimum."""
+    path = _variant(tmp_path, "linear_slide", "tension_n: {w_left: 30, w_right: 5}",
+                    "tension_n: {w_left: 5, w_right: 30}")
+    code, _, err = _check(capsys, path)
+    assert code == 2
+    for value in re.findall(r"calibration.tension_n \w+ to at (?:most|least) ([\d.]+) N", err):
+        assert 5.0 <= float(value) <= 450.0, err
+
+
+def test_a_missing_motor_is_reported_before_schema_errors(tmp_path, capsys):
+    path = _variant(tmp_path, "one_dof_arm", "slot: 1\n", "slot: 4\n")
+    path.write_text(path.read_text().replace("damping_ratio: 0.9", "damping_ratio: fast"))
+    code, _, err = _check(capsys, path)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) >= 2
+    assert "slot 4 has no motor" in lines[0], lines
+
+
+def test_generate_builds_the_valid_modules_and_names_the_bad_one(tmp_path, capsys):
+    from dwd_codegen.cli import main
+
+    bad = _variant(tmp_path, "hook", "lambda: 1.0e6", "lambda: 1.0e2")
+    shutil.copy(DATA / "linear_slide.yaml", tmp_path / "linear_slide.yaml")
+    out = tmp_path / "generated"
+    code = main(["generate", "--out", str(out), str(tmp_path / "motor_unit.yaml"),
+                 str(tmp_path / "linear_slide.yaml"), str(bad)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert (out / "linear_slide" / "manifest.json").is_file()
+    assert not (out / "hook").exists()
+    assert f"not generated: {bad}" in err
+
+
+# -- slow: generated, attached, calibrated and tracked in lock-step ------------------------------
+
+def _ready(session, name: str) -> None:
+    from runtime.commands import execute
+    from runtime.states import State
+
+    for line in (f"attach {name}", f"wait engaged {name} 40", f"calibrate {name}",
+                 f"wait settled {name} 15", f"control {name}"):
+        execute(session, line)
+    assert session.robot.get(name).state is State.CONTROL
+
+
+def _track(session, name: str, fractions: tuple[float, ...]) -> list[float]:
+    """Visit targets at these fractions of every master's range; the settled |q̂ − q_ref|,
+    in units of each master's tolerance (0.02 rad, 1 mm), and q̂ against the truth."""
+    from runtime.commands import execute
+
+    m = session.robot.get(name)
+    lo, hi = m.body.q_lo, m.body.q_hi
+    tol = np.array([0.02 if x.type == "revolute" else 0.001 for x in m.body.masters])
+    worst = []
+    for k, frac in enumerate(fractions):
+        shift = np.roll(np.linspace(frac, 1 - frac, len(lo)), k) if len(lo) > 1 else [frac]
+        goal = lo + np.asarray(shift) * (hi - lo)
+        cmd = "target " + " ".join(f"{v:.6f}" for v in goal)
+        if m.kind == "end_effector":
+            cmd = f"target {name} " + " ".join(f"{v:.6f}" for v in goal)
+        execute(session, cmd)
+        execute(session, f"wait settled {name} 10")
+        session.advance(1.0)
+        q_hat = m.control.out.q_hat.copy()
+        truth = np.array(session.world.truth().modules[name].q_master)
+        assert np.all(np.abs(truth - q_hat) < tol), (name, goal, q_hat, truth)
+        worst.append(float(np.max(np.abs(q_hat - goal) / tol)))
+    return worst
+
+
+@pytest.fixture
+def session(built):
+    from runtime.run import RunOptions, open_session
+
+    with open_session(RunOptions(bus="sim", generated=built, record=None), []) as s:
+        yield s
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("arm", ARMS)
+def test_an_accepted_arm_attaches_and_tracks_its_targets(arm, session):
+    _ready(session, arm)  # check ok ⇒ attach succeeds
+    errors = _track(session, arm, (0.2, 0.5, 0.8, 0.35))
+    assert max(errors) < 1.0, (arm, errors)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ee", END_EFFECTORS)
+def test_an_accepted_end_effector_attaches_on_each_arm_and_tracks(ee, session):
+    for arm in ARMS:
+        _ready(session, arm)
+        _ready(session, ee)
+        errors = _track(session, ee, (0.25, 0.6, 0.85))
+        assert max(errors) < 1.0, (ee, arm, errors)
+        for name in (ee, arm):
+            session.detach(name)
