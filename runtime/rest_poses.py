@@ -202,8 +202,8 @@ def _fixes(evaluate: Evaluate, body: BodyParams, wiring: Wiring, gains: LoopGain
                 mid = 0.5 * (lo + hi)
                 lo, hi = (lo, mid) if holds(replace(wiring, f_max_n=np.full_like(
                     wiring.f_max_n, mid))) else (mid, hi)
-            out.append(f"a tension maximum of ≥ {np.ceil(hi):g} N (now {top:g} N: "
-                       "tension_limit_n.max, within the motor-unit's)")
+            out.append(f"raise the tension maximum to ≥ {np.ceil(hi):g} N (now {top:g} N: "
+                       "tension_limit_n.max, the motor-unit's at most)")
             break
     narrowed = _narrowed(body, poses, j, lambda at: holds(at=at))
     if narrowed is not None:

@@ -86,14 +86,13 @@ def test_a_heavy_arm_is_refused_with_pose_wire_and_shortfall_in_one_line(tmp_pat
     # the gravity torque there, computed here: m g l sin q
     assert float(short.group(2)) == pytest.approx(3.0 * 9.81 * 0.30 * np.sin(0.63), rel=0.05)
     assert re.search(r"w_(left|right) at the 60 N maximum", line)
-    want = re.search(r"tension maximum of ≥ (\d+) N", line)
+    want = re.search(r"raise the tension maximum to ≥ (\d+) N", line)
     assert want and 60 < float(want.group(1)) <= 600
     assert re.search(r"narrow swing's range to \[", line)
-    # the advice holds: with the maximum it names, the same description passes
-    fixed = text.replace("max: 60.0", f"max: {min(450.0, float(want.group(1))):g}")
-    path.write_text(fixed)
-    if float(want.group(1)) <= 450:
-        assert _check(capsys, path)[0] == 0
+    # the advice holds: with the maximum it names every pose rests (a 3 kg arm is another
+    # plant, so its gains are checked next, and may be refused for themselves)
+    path.write_text(text.replace("max: 60.0", f"max: {want.group(1)}"))
+    assert "cannot rest" not in _check(capsys, path)[2]
 
 
 def test_a_hook_whose_spring_overpowers_its_wire_is_refused_naming_the_spring(tmp_path, capsys):
