@@ -140,6 +140,11 @@ def diagnose(evaluate: Evaluate, name: str, body: BodyParams, wiring: Wiring,
             f"unmet (at most {worst.allowed[j]:.2g} {unit} may be; {why})")
     poses = [r.q for r in bad]
     fixes = _fixes(evaluate, body, wiring, gains, poses, j)
+    spring = float(_vec(evaluate("tau_elastic", {"q": worst.q})["tau"])[j])
+    short = abs(worst.unmet[j]) - worst.allowed[j]
+    if abs(spring) > short and spring * worst.tau[j] > 0:  # the springs ask what goes unmet
+        fixes.append(f"softer or less preloaded springs on {master.name} (at most "
+                     f"{abs(spring) - short:.3g} {unit} there, now {abs(spring):.3g} {unit})")
     if not fixes:
         return f"{head}; no lambda, tension limit or narrower range found that holds it"
     return f"{head}; " + " or ".join(fixes)
@@ -194,17 +199,15 @@ def _fixes(evaluate: Evaluate, body: BodyParams, wiring: Wiring, gains: LoopGain
         if holds(lam=np.full_like(lam, value)):
             out.append(f"raise control.lambda to {value:g} (now {_fmt(lam)})")
     top = wiring.f_max_n[0]
-    for limit in (2.0, 4.0, 10.0):
-        raised = replace(wiring, f_max_n=wiring.f_max_n * limit)
-        if holds(raised):
-            lo, hi = top, top * limit  # bisect the least maximum that holds
-            for _ in range(20):
-                mid = 0.5 * (lo + hi)
-                lo, hi = (lo, mid) if holds(replace(wiring, f_max_n=np.full_like(
-                    wiring.f_max_n, mid))) else (mid, hi)
-            out.append(f"raise the tension maximum to ≥ {np.ceil(hi):g} N (now {top:g} N: "
-                       "tension_limit_n.max, the motor-unit's at most)")
-            break
+    ceiling = wiring.unit_f_max_n or top  # a module's maximum may rise to the motor-unit's
+    if ceiling > top and holds(replace(wiring, f_max_n=np.full_like(wiring.f_max_n, ceiling))):
+        lo, hi = top, ceiling  # bisect the least maximum that holds
+        for _ in range(20):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if holds(replace(wiring, f_max_n=np.full_like(
+                wiring.f_max_n, mid))) else (mid, hi)
+        out.append(f"raise tension_limit_n.max to ≥ {np.ceil(hi):g} N (now {top:g} N; "
+                   f"the motor-unit allows {ceiling:g} N)")
     narrowed = _narrowed(body, poses, j, lambda at: holds(at=at))
     if narrowed is not None:
         m = body.masters[j]

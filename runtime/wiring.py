@@ -24,6 +24,7 @@ class Wiring:
     f_min_n: np.ndarray
     f_max_n: np.ndarray
     rotor_inertia_kg_m2: float | None = None  # each motor's rotor at the output shaft
+    unit_f_max_n: float | None = None  # the motor-unit's own maximum (a module's may be lower)
 
 
 def resolve_wiring(unit: MotorUnitConfig, body: BodyParams, ee_slot: int | None = None
@@ -51,4 +52,4 @@ def resolve_wiring(unit: MotorUnitConfig, body: BodyParams, ee_slot: int | None 
         f_max = min(f_max, body.tension_limit_n[1])
     n = len(indices)
     return Wiring(tuple(indices), sign, unit.winding_radius_m, np.full(n, f_min),
-                  np.full(n, f_max), unit.rotor_inertia_kg_m2)
+                  np.full(n, f_max), unit.rotor_inertia_kg_m2, unit.tension_max_n)

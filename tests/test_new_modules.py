@@ -86,8 +86,9 @@ def test_a_heavy_arm_is_refused_with_pose_wire_and_shortfall_in_one_line(tmp_pat
     # the gravity torque there, computed here: m g l sin q
     assert float(short.group(2)) == pytest.approx(3.0 * 9.81 * 0.30 * np.sin(0.63), rel=0.05)
     assert re.search(r"w_(left|right) at the 60 N maximum", line)
-    want = re.search(r"raise the tension maximum to ≥ (\d+) N", line)
-    assert want and 60 < float(want.group(1)) <= 600
+    want = re.search(r"raise tension_limit_n.max to ≥ (\d+) N \(now 60 N; the motor-unit "
+                     r"allows 450 N\)", line)
+    assert want and 60 < float(want.group(1)) <= 450
     assert re.search(r"narrow swing's range to \[", line)
     # the advice holds: with the maximum it names every pose rests (a 3 kg arm is another
     # plant, so its gains are checked next, and may be refused for themselves)
@@ -107,6 +108,8 @@ def test_a_hook_whose_spring_overpowers_its_wire_is_refused_naming_the_spring(tm
     spring = re.search(r"the springs ask ([\d.]+) N m", line)
     assert spring and float(spring.group(1)) == pytest.approx(5.0 * (1.14 + 0.8), rel=0.02)
     assert "w_curl at the 120 N maximum" in line
+    assert "raise tension_limit_n.max" not in line  # the motor-unit's 450 N would not do either
+    assert re.search(r"softer or less preloaded springs on curl \(at most [\d.]+ N m there", line)
     assert re.search(r"leave [\d.]+ N m of curl's", line)
 
 
@@ -122,9 +125,33 @@ def test_a_hook_with_too_small_a_lambda_is_told_the_lambda_that_does(tmp_path, c
 
 
 def test_zero_rest_torque_is_not_refused_for_the_qps_own_remainder(capsys):
-    """The slide rests with no force anywhere and the pan-tilt's yaw at its centre: the
-    regularisation's remainder there is under the absolute floor, not 5 % of zero."""
-    code, out, err = _check(capsys, DATA / "linear_slide.yaml", DATA / "pan_tilt_arm.yaml")
+    """The slide rests with no force anywhere and the pan-tilt's yaw at its centre: the QP
+    leaves a remainder there (its minimum tensions against ‖f‖²) that 5 % of zero would
+    refuse; the absolute floor (REST_OFFSET against M·ω²) accepts it, as attach does."""
+    from dwd_codegen.manifest_params import module_params, motor_unit_params
+    from dwd_codegen.model import build
+    from dwd_codegen.rate_check import casadi_evaluator
+    from dwd_codegen.spec import load
+    from runtime.gains import loop_gains
+    from runtime.motors.config import MotorUnitConfig
+    from runtime.params import BodyParams
+    from runtime.rest_poses import UNMET_SHARE, required_poses, rest_at
+    from runtime.wiring import resolve_wiring
+
+    unit = MotorUnitConfig.from_params(motor_unit_params(load(DATA / "motor_unit.yaml")))
+    relative_only = 0
+    for name in ("linear_slide", "pan_tilt_arm"):
+        spec = load(DATA / f"{name}.yaml")
+        body = BodyParams.from_params(module_params(spec, build(spec)), spec.kind, spec.source)
+        wiring = resolve_wiring(unit, body)
+        gains = loop_gains(body, 1 / 500)
+        evaluate = casadi_evaluator(spec)
+        for q in required_poses(body):
+            rest = rest_at(evaluate, body, wiring, gains, q)
+            assert rest.holds, (name, q, rest.unmet, rest.allowed)
+            relative_only += bool(np.any(np.abs(rest.unmet) > UNMET_SHARE * np.abs(rest.tau)))
+    assert relative_only > 0  # the case the floor is for did occur
+    code, _, err = _check(capsys, DATA / "linear_slide.yaml", DATA / "pan_tilt_arm.yaml")
     assert code == 0, err
 
 
