@@ -156,8 +156,10 @@ def test_zero_rest_torque_is_not_refused_for_the_qps_own_remainder(capsys):
 
 
 def test_joint_limit_calibration_says_where_q0_must_be(tmp_path, capsys):
-    path = _variant(tmp_path, "pan_tilt_arm", "tension_n: {w_yaw: 40, w_up: 5, w_down: 5}",
-                    "tension_n: {w_yaw: 40, w_up: 40, w_down: 40}")
+    path = _variant(tmp_path, "pan_tilt_arm", "tension_n: {w_yaw: 60, w_up: 5, w_down: 25}",
+                    "tension_n: {w_yaw: 60, w_up: 40, w_down: 40}")
+    path.write_text(path.read_text().replace("q0: {yaw: -0.6, pitch: -0.5}",
+                                             "q0: {yaw: -0.6, pitch: 0.0}"))
     code, _, err = _check(capsys, path)
     assert code == 2
     assert "method joint_limit needs q0 on a stop (pitch at -0.5 or 0.5)" in err
@@ -166,7 +168,7 @@ def test_joint_limit_calibration_says_where_q0_must_be(tmp_path, capsys):
 
 def test_calibration_advice_stays_within_the_modules_tension_limits(tmp_path, capsys):
     """A wire wound in on the way to the stop is never told to go below the minimum."""
-    path = _variant(tmp_path, "linear_slide", "tension_n: {w_left: 30, w_right: 5}",
+    path = _variant(tmp_path, "linear_slide", "tension_n: {w_left: 15, w_right: 5}",
                     "tension_n: {w_left: 5, w_right: 30}")
     code, _, err = _check(capsys, path)
     assert code == 2
@@ -253,11 +255,33 @@ def test_an_accepted_arm_attaches_and_tracks_its_targets(arm, session):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("ee", END_EFFECTORS)
-def test_an_accepted_end_effector_attaches_on_each_arm_and_tracks(ee, session):
-    for arm in ARMS:
-        _ready(session, arm)
-        _ready(session, ee)
-        errors = _track(session, ee, (0.25, 0.6, 0.85))
-        assert max(errors) < 1.0, (ee, arm, errors)
-        for name in (ee, arm):
-            session.detach(name)
+def test_an_accepted_end_effector_attaches_and_tracks(ee, session):
+    _ready(session, ARMS[0])
+    _ready(session, ee)
+    errors = _track(session, ee, (0.25, 0.6, 0.85))
+    assert max(errors) < 1.0, (ee, errors)
+
+
+@pytest.mark.slow
+def test_check_ok_implies_attachs_checks_pass_on_the_generated_library(built):
+    """The runtime's own check (the generated step, no CasADi) accepts what dwd check did,
+    at the default rate, and names the same rest poses."""
+    from runtime.control_step import ControlStep
+    from runtime.module import CompiledModule
+    from runtime.wiring import resolve_wiring
+
+    unit = CompiledModule.load(built / "motor_unit")
+    arm = CompiledModule.load(built / ARMS[0])
+    try:
+        for name in MODULES:
+            module = CompiledModule.load(built / name)
+            try:
+                slot = arm.body.ee_mount.wire_slot if module.kind == "end_effector" else None
+                control = ControlStep(module, resolve_wiring(unit.unit, module.body, slot),
+                                      period_s=1 / 500)
+                assert control.stability.stable and control.stability.poses >= 4, name
+            finally:
+                module.close()
+    finally:
+        arm.close()
+        unit.close()

@@ -28,8 +28,12 @@ control:
   bandwidth_hz: 3.0
   damping_ratio: 0.9
   min_ticks_per_cycle: 30
+  integral_time_s: 0.5       # the Wire Detach Units' friction (two on this wire) is 4-8 N
+  i_limit: 0.5               # N m
   lambda: 1.0e6
   modes: [position, tension]
   estimator:
     rel_tol: 1.0e-9
     max_iter: 30
+    # most of the wire is the carrying arm's Bowden cable (about 0.3 m on the test arms)
+    wire_stretch: {axial_stiffness_n: 28000.0, extra_length_m: 0.35}

@@ -17,19 +17,19 @@ wires:
     slot: 0
     path:
       - {link: base, pos: [-0.02, 0, 0]}
-      - {link: base, pos: [-0.10, 0, -0.05]}     # pulley at the rail's left end
+      - {link: base, pos: [-0.20, 0, -0.05]}     # pulley beyond the rail's left end
       - {link: carriage, pos: [-0.02, 0, 0]}
   - name: w_right                # pulls it toward +x
     slot: 1
     path:
       - {link: base, pos: [0.02, 0, 0]}
-      - {link: base, pos: [0.10, 0, -0.05]}      # pulley at the right end
+      - {link: base, pos: [0.20, 0, -0.05]}      # pulley beyond the right end
       - {link: carriage, pos: [0.02, 0, 0]}
 ee_mount: {link: carriage, pos: [0, 0, -0.04], wire_slot: 3}
 calibration:
   method: joint_limit            # w_left draws the carriage onto its left stop
   q0: {travel: -0.04}
-  tension_n: {w_left: 30, w_right: 5}
+  tension_n: {w_left: 15, w_right: 5}
   settle_s: 1.5
 control:
   bandwidth_hz: 3.0

@@ -27,9 +27,9 @@ wires:
       - {link: link1, pos: [0.03, 0, -0.15]}
 ee_mount: {link: link1, pos: [0, 0, -0.18], wire_slot: 3}
 calibration:
-  method: gravity              # hangs straight, the two wires equally taut
-  q0: {swing: 0.0}
-  tension_n: {w_left: 8, w_right: 8}
+  method: joint_limit          # w_left swings it onto its upper stop
+  q0: {swing: 0.7}
+  tension_n: {w_left: 40, w_right: 5}
   settle_s: 1.5
 control:
   bandwidth_hz: 3.0

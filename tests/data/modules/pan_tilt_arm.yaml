@@ -2,7 +2,9 @@
 # vertical axis, pitch below it, three wires. Each wire's first segment runs
 # helically from the detacher to the pan link (a quarter turn around the yaw
 # axis), so it turns the yaw: w_yaw one way, w_up and w_down the other. Below
-# the pan link w_up and w_down pass either side of the pitch axis.
+# the pan link w_up and w_down pass either side of the pitch axis. Each first
+# runs 0.15 m down a post: a wire of a few centimetres rings on its motor in
+# the simulator (very stiff: EA over its free length).
 name: pan_tilt_arm
 kind: arm
 masters:
@@ -25,11 +27,13 @@ wires:
   - name: w_yaw                  # helical: turns yaw −
     slot: 0
     path:
+      - {link: base, pos: [0.03, 0, 0.15]}        # down a post on the detacher
       - {link: base, pos: [0.03, 0, 0]}
       - {link: pan, pos: [0, 0.03, 0]}
   - name: w_up                   # helical the other way (yaw +), then left of pitch (pitch +)
     slot: 1
     path:
+      - {link: base, pos: [-0.03, 0, 0.15]}        # down a post on the detacher
       - {link: base, pos: [-0.03, 0, 0]}
       - {link: pan, pos: [0, 0.03, -0.005]}
       - {link: pan, pos: [-0.03, 0, -0.08]}
@@ -37,15 +41,16 @@ wires:
   - name: w_down                 # helical (yaw +), then right of pitch (pitch −)
     slot: 2
     path:
+      - {link: base, pos: [0, 0.03, 0.15]}        # down a post on the detacher
       - {link: base, pos: [0, 0.03, 0]}
       - {link: pan, pos: [0.03, 0, -0.005]}
       - {link: pan, pos: [0.03, 0, -0.08]}
       - {link: tilt, pos: [0.03, 0, -0.03]}
 ee_mount: {link: tilt, pos: [0, 0, -0.08], wire_slot: 3}
 calibration:
-  method: joint_limit            # w_yaw turns yaw onto its lower stop; pitch hangs
-  q0: {yaw: -0.6, pitch: 0.0}
-  tension_n: {w_yaw: 40, w_up: 5, w_down: 5}
+  method: joint_limit            # w_yaw turns yaw, w_down tilts pitch onto their lower stops
+  q0: {yaw: -0.6, pitch: -0.5}
+  tension_n: {w_yaw: 60, w_up: 5, w_down: 25}
   settle_s: 1.5
 control:
   bandwidth_hz: 3.0
