@@ -118,6 +118,17 @@ def _report(item, b) -> None:
         print(f"{p.spec.name}: wrote manifest ({p.codegen_s:.1f} s)", flush=True)
 
 
+def cmd_new(args: argparse.Namespace) -> int:
+    from dwd_codegen.new_module import write_new
+
+    path = write_new(args.kind, args.name, Path(args.folder))
+    beside = "" if (path.parent / "motor_unit.yaml").is_file() else (
+        " (no motor_unit.yaml beside it: give --motor-unit FILE to check)")
+    print(f"wrote {_shown(path)}{beside}; next: dwd check {_shown(path)}, edit, check again, "
+          "then make generate")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from dwd_codegen.bench_compute import main as bench_main
 
@@ -148,6 +159,12 @@ def parser() -> argparse.ArgumentParser:
                    help="check attach's rest poses and stability at this control rate "
                         "instead of the default 500 Hz (repeatable)")
     c.set_defaults(func=cmd_check)
+    n = sub.add_parser("new", help="write a commented description that passes check")
+    n.add_argument("kind", choices=("arm", "end_effector"))
+    n.add_argument("name", help="the module's name (the file is FOLDER/NAME.yaml)")
+    n.add_argument("--folder", default=str(DEFAULT_SOURCES),
+                   help="where to write it (default: morphologies)")
+    n.set_defaults(func=cmd_new)
     bench = sub.add_parser("bench", help="benchmarks that need CasADi (compute)")
     bench.add_argument("what", choices=("compute",))
     bench.add_argument("rest", nargs=argparse.REMAINDER)

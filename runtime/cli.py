@@ -43,6 +43,10 @@ def cmd_check(args: argparse.Namespace) -> int:
     return _codegen(["check", *_motor_unit(args), *rates, *args.files])
 
 
+def cmd_new(args: argparse.Namespace) -> int:
+    return _codegen(["new", args.kind, args.name, "--folder", args.folder])
+
+
 def cmd_modules(args: argparse.Namespace) -> int:
     """List generated modules and whether each loads (current, stale, foreign)."""
     from runtime.module import CompiledModule
@@ -130,9 +134,15 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("files", nargs="*", help="YAML files (default: morphologies/*.yaml)")
     c.add_argument("--motor-unit", metavar="FILE", help=_MOTOR_UNIT_HELP)
     c.add_argument("--rate", type=float, action="append", metavar="HZ",
-                   help="also refuse a module whose gains are unstable at this control rate, "
-                        "saying which rate would work (repeatable)")
+                   help="run attach's checks (rest poses, stability) at this control rate "
+                        "instead of the default 500 Hz (repeatable)")
     c.set_defaults(func=cmd_check)
+    n = sub.add_parser("new", help="write a commented module description to start from")
+    n.add_argument("kind", choices=("arm", "end_effector"))
+    n.add_argument("name", help="the module's name (the file is FOLDER/NAME.yaml)")
+    n.add_argument("--folder", default="morphologies",
+                   help="where to write it (default: morphologies)")
+    n.set_defaults(func=cmd_new)
     m = sub.add_parser("modules", help="list generated modules and whether they load")
     m.add_argument("--out", default=str(GENERATED), help="generated folder (default: generated)")
     m.set_defaults(func=cmd_modules)

@@ -225,7 +225,7 @@ def _track(session, name: str, fractions: tuple[float, ...]) -> list[float]:
         shift = np.roll(np.linspace(frac, 1 - frac, len(lo)), k) if len(lo) > 1 else [frac]
         goal = lo + np.asarray(shift) * (hi - lo)
         cmd = "target " + " ".join(f"{v:.6f}" for v in goal)
-        if m.kind == "end_effector":
+        if name in END_EFFECTORS:
             cmd = f"target {name} " + " ".join(f"{v:.6f}" for v in goal)
         execute(session, cmd)
         execute(session, f"wait settled {name} 10")
@@ -285,3 +285,24 @@ def test_check_ok_implies_attachs_checks_pass_on_the_generated_library(built):
     finally:
         arm.close()
         unit.close()
+
+
+# -- dwd new ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("kind", "source"), [("arm", "one_dof_arm"), ("end_effector", "hook")])
+def test_dwd_new_writes_a_description_that_passes_check(kind, source, tmp_path, capsys):
+    """The template is the tests' module (attached and tracked above) under a new name."""
+    from dwd_codegen.cli import main
+
+    shutil.copy(DATA / "motor_unit.yaml", tmp_path / "motor_unit.yaml")
+    assert main(["new", kind, "my_module", "--folder", str(tmp_path)]) == 0
+    written = (tmp_path / "my_module.yaml").read_text()
+    body = written[written.index("name: my_module"):]
+    test_module = (DATA / f"{source}.yaml").read_text()
+    assert body == test_module[test_module.index(f"name: {source}"):].replace(
+        f"name: {source}", "name: my_module")
+    code, out, err = _check(capsys, tmp_path / "my_module.yaml")
+    assert code == 0, err
+    assert main(["new", kind, "my_module", "--folder", str(tmp_path)]) == 2  # never overwrites
+    assert "already exists" in capsys.readouterr().err
+    assert main(["new", kind, "9lives", "--folder", str(tmp_path)]) == 2

@@ -1,0 +1,48 @@
+# A new end-effector, written by `dwd new end_effector NAME`: a hook finger
+# curled by its one wire and opened by a preloaded torsion spring; it passes
+# `dwd check` and attaches on an arm as it is. Edit it into your module,
+# running `dwd check` after each change (docs/modules.md):
+# - one wire, no slot: it reaches its motor through the arm's Bowden cable
+#   (the arm's ee_mount.wire_slot);
+# - the wire only pulls, so a spring or band (or a second branch) must move
+#   the masters back; a band must stay stretched over the whole range;
+# - calibration: the spring holds it on a stop against the wire's tension and
+#   the Wire Detach Units' friction (`dwd check` says how much tension it allows);
+# - control.modes: position, tension (grasp at a tension), width (jaw width).
+name: NAME
+kind: end_effector
+masters:
+  - {name: curl, type: revolute, range: [0.0, 1.2]}
+links:
+  - name: finger
+    parent: base
+    pos: [0, 0, -0.04]
+    joints:
+      - {master: curl, type: revolute, axis: [0, 1, 0], damping: 0.02,
+         spring: {stiffness: 0.5, rest: -0.8}}   # 0.4 N m open at the stop, 1.0 N m curled
+    mass: {kg: 0.03, com: [0, 0, -0.03], inertia: [1.0e-5, 1.0e-5, 2.0e-6]}
+wires:
+  - name: w_curl
+    path:
+      - {link: base, pos: [0, 0, 0]}            # leaves the arm-ee detacher
+      - {link: base, pos: [-0.02, 0, -0.03]}    # pulley beside the finger's axis
+      - {link: finger, pos: [-0.02, 0, -0.03]}  # anchor on the finger
+tension_limit_n: {min: 5.0, max: 120.0}
+calibration:
+  method: joint_limit            # the spring holds the finger open on its stop
+  q0: {curl: 0.0}
+  tension_n: 5
+  settle_s: 1.0
+control:
+  bandwidth_hz: 3.0
+  damping_ratio: 0.9
+  min_ticks_per_cycle: 30
+  integral_time_s: 0.5       # the Wire Detach Units' friction (two on this wire) is 4-8 N
+  i_limit: 0.5               # N m
+  lambda: 1.0e6
+  modes: [position, tension]
+  estimator:
+    rel_tol: 1.0e-9
+    max_iter: 30
+    # most of the wire is the carrying arm's Bowden cable (about 0.3 m on the test arms)
+    wire_stretch: {axial_stiffness_n: 28000.0, extra_length_m: 0.35}
