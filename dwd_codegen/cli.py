@@ -129,6 +129,28 @@ def cmd_new(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_migrate(args: argparse.Namespace) -> int:
+    from dwd_codegen.migrate import migrate_file, problems_left
+
+    if not args.files:
+        raise SpecError([Problem("dwd migrate", "FILE", "name the descriptions to rewrite")])
+    left = []
+    for path in map(Path, args.files):
+        if not path.is_file():
+            raise SpecError([Problem(str(path), "(file)", "no such file")])
+        m = migrate_file(path, args.motor_unit)
+        if m.text != path.read_text() and not args.dry_run:
+            path.write_text(m.text)
+        for note in m.notes:
+            print(f"{_shown(path)}: {note}")
+        if not m.notes:
+            print(f"{_shown(path)}: nothing to migrate")
+        left += problems_left(Path(_shown(path)), m)
+    for p in left:
+        print(p, file=sys.stderr)
+    return 2 if left else 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from dwd_codegen.bench_compute import main as bench_main
 
@@ -165,6 +187,12 @@ def parser() -> argparse.ArgumentParser:
     n.add_argument("--folder", default=str(DEFAULT_SOURCES),
                    help="where to write it (default: morphologies)")
     n.set_defaults(func=cmd_new)
+    mig = sub.add_parser("migrate", help="rewrite keys of an earlier schema (kp/kd/ki, tol)")
+    mig.add_argument("files", nargs="*", help="YAML files to rewrite in place")
+    mig.add_argument("--motor-unit", type=Path, help="for the rotors' inertia (default: "
+                     "motor_unit.yaml beside each file)")
+    mig.add_argument("--dry-run", action="store_true", help="report, do not write")
+    mig.set_defaults(func=cmd_migrate)
     bench = sub.add_parser("bench", help="benchmarks that need CasADi (compute)")
     bench.add_argument("what", choices=("compute",))
     bench.add_argument("rest", nargs=argparse.REMAINDER)

@@ -47,6 +47,11 @@ def cmd_new(args: argparse.Namespace) -> int:
     return _codegen(["new", args.kind, args.name, "--folder", args.folder])
 
 
+def cmd_migrate(args: argparse.Namespace) -> int:
+    extra = ["--dry-run"] if args.dry_run else []
+    return _codegen(["migrate", *extra, *_motor_unit(args), *args.files])
+
+
 def cmd_modules(args: argparse.Namespace) -> int:
     """List generated modules and whether each loads (current, stale, foreign)."""
     from runtime.module import CompiledModule
@@ -143,6 +148,13 @@ def parser() -> argparse.ArgumentParser:
     n.add_argument("--folder", default="morphologies",
                    help="where to write it (default: morphologies)")
     n.set_defaults(func=cmd_new)
+    mg = sub.add_parser("migrate", help="rewrite an earlier schema's keys (kp/kd/ki, "
+                        "estimator.tol), computing the new values")
+    mg.add_argument("files", nargs="*", help="YAML files to rewrite in place")
+    mg.add_argument("--motor-unit", metavar="FILE", help="for the rotors' inertia (default: "
+                    "motor_unit.yaml beside each file)")
+    mg.add_argument("--dry-run", action="store_true", help="report, do not write")
+    mg.set_defaults(func=cmd_migrate)
     m = sub.add_parser("modules", help="list generated modules and whether they load")
     m.add_argument("--out", default=str(GENERATED), help="generated folder (default: generated)")
     m.set_defaults(func=cmd_modules)

@@ -301,8 +301,46 @@ def test_dwd_new_writes_a_description_that_passes_check(kind, source, tmp_path, 
     test_module = (DATA / f"{source}.yaml").read_text()
     assert body == test_module[test_module.index(f"name: {source}"):].replace(
         f"name: {source}", "name: my_module")
-    code, out, err = _check(capsys, tmp_path / "my_module.yaml")
+    code, _, err = _check(capsys, tmp_path / "my_module.yaml")
     assert code == 0, err
     assert main(["new", kind, "my_module", "--folder", str(tmp_path)]) == 2  # never overwrites
     assert "already exists" in capsys.readouterr().err
     assert main(["new", kind, "9lives", "--folder", str(tmp_path)]) == 2
+
+
+# -- dwd migrate ------------------------------------------------------------------------------
+
+def test_dwd_migrate_turns_old_gains_into_the_response_they_gave(tmp_path, capsys):
+    """Kp, Kd, Ki written for the pendulum's response at q0 (M from its link and, through
+    G by differences of H, its rotors) come back as that bandwidth, damping and T_i."""
+    from dwd_codegen.cli import main
+    from dwd_codegen.model import build
+    from dwd_codegen.spec import load
+
+    spec = load(DATA / "one_dof_arm.yaml")
+    h = build(spec)
+    import casadi as ca
+
+    lengths = ca.Function("H", [h.q], [h.lengths])
+    q0, dq = 0.7, 1e-6
+    g = (np.array(lengths(q0 + dq)) - np.array(lengths(q0 - dq))).ravel() / (2 * dq)
+    m = 0.0015 + 0.30 * 0.10 ** 2 + 1.0e-3 / 0.016 ** 2 * float(g @ g)  # I + m d², rotors
+    omega, zeta, t_i = 2 * np.pi * 3.0, 0.9, 1.0
+    kp, kd = m * omega ** 2, 2 * zeta * omega * m
+    text = (DATA / "one_dof_arm.yaml").read_text()
+    old = text.replace("  bandwidth_hz: 3.0\n  damping_ratio: 0.9\n",
+                       f"  kp: {kp:.6g}      # N m/rad\n  kd: {kd:.6g}\n  ki: {kp / t_i:.6g}\n")
+    old = old.replace("  integral_time_s: 1.0\n", "").replace("    rel_tol: 1.0e-9\n",
+                                                               "    tol: 1.4e-9\n")
+    path = tmp_path / "old_arm.yaml"
+    path.write_text(old)
+    shutil.copy(DATA / "motor_unit.yaml", tmp_path / "motor_unit.yaml")
+    assert _check(capsys, path)[0] == 2  # the old keys are refused ...
+    assert main(["migrate", str(path)]) == 0  # ... rewritten ...
+    new = yaml.safe_load(path.read_text())["control"]
+    assert new["bandwidth_hz"] == pytest.approx(3.0, rel=2e-3)
+    assert new["damping_ratio"] == pytest.approx(0.9, rel=2e-3)
+    assert new["integral_time_s"] == pytest.approx(1.0, rel=2e-3)
+    assert new["estimator"]["rel_tol"] == pytest.approx(1.4e-9 / 1.4, rel=1e-3)
+    assert "kp" not in new and "tol" not in new["estimator"]
+    assert _check(capsys, path)[0] == 0  # ... and accepted
