@@ -46,11 +46,11 @@ class Checked:
 
 def check_files(paths: list[Path], motor_unit: Path | None = None,
                 rates_hz: list[float] | None = None, loop: bool = True,
-                loop_for: set[str] | None = None) -> Checked:
+                loop_for: set[str] | None = None, actuation: bool = True) -> Checked:
     """Check every file; `loop`: run attach's checks (at `rates_hz`, default the runtime's).
 
     `loop_for`: only the modules of these names get attach's checks (the others were
-    checked when they were built); None: all.
+    checked when they were built); None: all. `actuation`: False checks the keys only.
     """
     from dwd_codegen import spec as spec_mod
 
@@ -81,11 +81,13 @@ def check_files(paths: list[Path], motor_unit: Path | None = None,
             if spec is not explicit or motor_unit in paths:
                 out.specs.append(spec)
             continue
+        if unit is False and motor_unit:
+            continue  # --motor-unit's own problem says why: this module waits for it
         if unit is False:
             out.problems.append(Problem(source, "(motor-unit)", "the motor_unit.yaml beside it "
                                         "has problems (above); fix it first"))
             continue
-        problems = _module_problems(spec, unit)
+        problems = _module_problems(spec, unit, actuation)
         if not problems and loop and isinstance(unit, spec_mod.MotorUnitSpec) and (
                 loop_for is None or spec.name in loop_for):
             lines, problems = _attach_checks(spec, unit, loaded, rates_hz)
@@ -102,7 +104,7 @@ def check_files(paths: list[Path], motor_unit: Path | None = None,
     return out
 
 
-def _module_problems(spec, unit) -> list[Problem]:
+def _module_problems(spec, unit, actuation: bool = True) -> list[Problem]:
     from dwd_codegen import spec as spec_mod
     from dwd_codegen.actuation import check_actuation
     from dwd_codegen.calibration_check import check_calibration
@@ -112,8 +114,8 @@ def _module_problems(spec, unit) -> list[Problem]:
     problems: list[Problem] = []
     if isinstance(unit, spec_mod.MotorUnitSpec):
         problems += check_against_motor_unit(spec, unit)
-        if any("has no motor" in p.message for p in problems):
-            return problems  # the rest depends on which motors drive it
+    if not actuation:
+        return problems
     model = build(spec)
     problems += check_actuation(spec, model)
     if problems:

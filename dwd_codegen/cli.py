@@ -33,6 +33,17 @@ def _files(paths: list[str]) -> list[Path]:
     return files
 
 
+def load_all(paths: list[Path], actuation: bool, motor_unit: Path | None = None,
+             skipped: list[str] | None = None) -> list:
+    """Every description's static checks (no attach checks); SpecError with all problems."""
+    checked = check_files(paths, motor_unit, loop=False, actuation=actuation)
+    if skipped is not None:
+        skipped += checked.skipped
+    if checked.problems:
+        raise SpecError(checked.problems)
+    return checked.specs
+
+
 _SKIPPED = ("motor-unit cross-checks skipped: no motor_unit.yaml beside it; give "
             "--motor-unit FILE")
 
@@ -102,8 +113,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
           f"{time.perf_counter() - t0:.1f} s -> {_shown(out)}/", flush=True)
     if checked.problems:
         _print_problems(checked)
-        print(f"not generated: {', '.join(checked.bad_files)} (problems above); the others "
-              "were", file=sys.stderr)
+        print(f"not generated: {', '.join(checked.bad_files)} (its problems on stderr); "
+              "the others were", flush=True)
         return 2
     return 0
 

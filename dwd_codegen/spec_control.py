@@ -75,7 +75,8 @@ def read_control(r: Reader, names: list[str], kind: str) -> Control:
     for old in sorted(_OLD_GAINS & set(r.value if isinstance(r.value, dict) else ())):
         r.get(old).fail("Kp/Kd/Ki gains are no longer given: they depend on the control rate. "
                         "Give bandwidth_hz, damping_ratio and integral_time_s per master "
-                        "(the runtime computes the torques from the module's inertia)")
+                        "(the runtime computes the torques from the module's inertia); "
+                        "`dwd migrate FILE` computes them from these gains")
     zero = (0.0,) * len(names)
     integral: tuple[float | None, ...] = (None,) * len(names)
     if r.has("integral_time_s"):
@@ -114,7 +115,8 @@ def _estimator(r: Reader) -> tuple[WireStretch | None, float, float, int]:
     e.mapping({"rel_tol", "max_iter", "wire_stretch", "radius_growth_m_per_rad", "tol"})
     if e.has("tol"):
         e.get("tol").fail("replaced by rel_tol, a fraction of each master's range (default "
-                          f"{DEFAULT_REL_TOL:g}): one number in rad and m fits no module")
+                          f"{DEFAULT_REL_TOL:g}): one number in rad and m fits no module; "
+                          "`dwd migrate FILE` rewrites it")
     if e.has("rel_tol"):
         tol = e.get("rel_tol").number(minimum=1e-12, maximum=1e-3)
     if e.has("max_iter"):

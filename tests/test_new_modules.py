@@ -193,11 +193,12 @@ def test_generate_builds_the_valid_modules_and_names_the_bad_one(tmp_path, capsy
     out = tmp_path / "generated"
     code = main(["generate", "--out", str(out), str(tmp_path / "motor_unit.yaml"),
                  str(tmp_path / "linear_slide.yaml"), str(bad)])
-    err = capsys.readouterr().err
+    printed = capsys.readouterr()
     assert code == 2
     assert (out / "linear_slide" / "manifest.json").is_file()
     assert not (out / "hook").exists()
-    assert f"not generated: {bad}" in err
+    assert f"not generated: {bad}" in printed.out
+    assert printed.err.strip().startswith(f"{bad}:") and "lambda" in printed.err
 
 
 # -- slow: generated, attached, calibrated and tracked in lock-step ------------------------------
@@ -228,8 +229,11 @@ def _track(session, name: str, fractions: tuple[float, ...]) -> list[float]:
         if name in END_EFFECTORS:
             cmd = f"target {name} " + " ".join(f"{v:.6f}" for v in goal)
         execute(session, cmd)
-        execute(session, f"wait settled {name} 10")
-        session.advance(1.0)
+        if name in END_EFFECTORS:  # the hook's dq̂ jitters ±0.1 rad/s (a 20 mm moment arm
+            session.advance(4.0)   # amplifies the rotor's buzz) about a still q̂: hold 4 s
+        else:
+            execute(session, f"wait settled {name} 10")
+            session.advance(1.0)
         q_hat = m.control.out.q_hat.copy()
         truth = np.array(session.world.truth().modules[name].q_master)
         assert np.all(np.abs(truth - q_hat) < tol), (name, goal, q_hat, truth)

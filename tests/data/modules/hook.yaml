@@ -27,6 +27,7 @@ calibration:
 control:
   bandwidth_hz: 3.0
   damping_ratio: 0.9
+  motor_kd_nm_s_rad: 0.3     # the motor damps its rotor ringing on the long Bowden wire
   min_ticks_per_cycle: 30
   integral_time_s: 0.5       # the Wire Detach Units' friction (two on this wire) is 4-8 N
   i_limit: 0.5               # N m
