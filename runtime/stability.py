@@ -1,7 +1,11 @@
 """Is a module's control loop stable at a control period? Refuse the rate if it is not.
 
-The loop is the one the runtime runs, linearised about rest at poses over the
-module's range (the centre, the calibration pose, every corner): the generated
+First every pose the module must hold is tested (`runtime.rest_poses`): one it
+cannot hold is refused with the physical reason, since no gain changes that.
+Only then the loop is the cause, and "gains unstable" is said. The loop is the
+one the runtime runs, linearised about rest at poses over the module's range
+(the centre, the calibration pose, each master's ends, the corners it can
+hold): the generated
 `step` itself by central differences (estimator, velocity, inertia-scaled PID,
 tension QP with the limits active there, integrator, the motors' own damping),
 a plant with the generated link inertia, the rotors, the stiffness of
