@@ -56,6 +56,7 @@ def random_inputs(module, fn, spec, n: int, seed: int) -> list[dict]:
             "theta0": rng.normal(0, 20, nw),
         }
         by_name["e"] = by_name["q_ref"] - q
+        by_name["unmet_floor"] = np.abs(rng.normal(0, 0.05, nq))  # the integrator's rest floor
         by_name["kd_motor"] = rng.uniform(0, 1)
         by_name["wind"] = by_name["sign"] * (by_name["radius"] + rng.uniform(0, 1e-3, nw))
         by_name["theta"] = -(h + by_name["l0"]) / (by_name["radius"] * by_name["sign"])
