@@ -72,6 +72,9 @@ def test_a_heavy_arm_is_refused_with_pose_wire_and_shortfall_in_one_line(tmp_pat
                     "mass: {kg: 0.30, com: [0, 0, -0.10]", "mass: {kg: 3.0, com: [0, 0, -0.30]")
     text = path.read_text().replace("name: one_dof_arm\n",
                                     "name: one_dof_arm\ntension_limit_n: {min: 5.0, max: 60.0}\n")
+    # hanging at q0 = 0 (its weight holds it there; 60 N could not press it onto a stop)
+    text = text.replace("q0: {swing: 0.7}", "q0: {swing: 0.0}").replace(
+        "tension_n: {w_left: 40, w_right: 5}", "tension_n: {w_left: 8, w_right: 8}")
     path.write_text(text)
     code, _, err = _check(capsys, path)
     assert code == 2
