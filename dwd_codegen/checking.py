@@ -4,7 +4,7 @@ Per body module, in the order things depend on each other: the motors behind
 its slots (read even from a file whose schema is wrong, so the real blocker
 comes first), its keys, the motor-unit's limits, actuation, the calibration
 hold, and — with the motor-unit known — the checks attach makes on the robot
-(`runtime.stability`: every rest pose held, the loop stable) at the default
+(`runtime.control.stability`: every rest pose held, the loop stable) at the default
 rate or the rates asked for. A motor-unit with problems fails every module
 that depends on it.
 """
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dwd_codegen.errors import Problem, SpecError
-from runtime.stability import DEFAULT_RATE_HZ
+from runtime.control.stability import DEFAULT_RATE_HZ
 
 # Messages about what everything else in a file depends on: reported first within a file
 _FIRST = ("slot ", "unknown master", "unknown motor", "unknown link", "unknown parent")

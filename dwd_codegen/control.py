@@ -15,7 +15,7 @@ import casadi as ca
 
 from dwd_codegen.model import WireModel
 from dwd_codegen.solvers import box_qp, box_qp_kkt_ok
-from runtime.rest_poses import REST_OFFSET, UNMET_SHARE
+from runtime.control.rest_poses import REST_OFFSET, UNMET_SHARE
 
 MU0 = 1e-9        # initial Levenberg-Marquardt damping, relative to trace(GᵀG)/n
 QP_FEAS_TOL = 1e-9  # N: how far a free candidate may overshoot a bound before it is refused
@@ -26,7 +26,7 @@ COST_NOISE_ULPS = 16
 EPS = 2.220446049250313e-16
 # τ_ref unmet by more than this share, and more than the torque that moves the pose by
 # REST_OFFSET against the loop's stiffness M·ω², counts as saturation: the rest test's bound
-# (runtime/rest_poses.py), so a pose that passes it runs with its integral action
+# (runtime/control/rest_poses.py), so a pose that passes it runs with its integral action
 SAT_FRACTION = UNMET_SHARE
 SAT_FLOOR = 1e-12
 

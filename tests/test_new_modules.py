@@ -135,11 +135,11 @@ def test_zero_rest_torque_is_not_refused_for_the_qps_own_remainder(capsys):
     from dwd_codegen.model import build
     from dwd_codegen.rate_check import casadi_evaluator
     from dwd_codegen.spec import load
-    from runtime.gains import loop_gains
+    from runtime.control.gains import loop_gains
+    from runtime.control.rest_poses import UNMET_SHARE, required_poses, rest_at
+    from runtime.model.params import BodyParams
+    from runtime.model.wiring import resolve_wiring
     from runtime.motors.config import MotorUnitConfig
-    from runtime.params import BodyParams
-    from runtime.rest_poses import UNMET_SHARE, required_poses, rest_at
-    from runtime.wiring import resolve_wiring
 
     unit = MotorUnitConfig.from_params(motor_unit_params(load(DATA / "motor_unit.yaml")))
     relative_only = 0
@@ -207,8 +207,8 @@ def test_generate_builds_the_valid_modules_and_names_the_bad_one(tmp_path, capsy
 # -- slow: generated, attached, calibrated and tracked in lock-step ------------------------------
 
 def _ready(session, name: str) -> None:
-    from runtime.commands import execute
-    from runtime.states import State
+    from runtime.operator.commands import execute
+    from runtime.robot.states import State
 
     for line in (f"attach {name}", f"wait engaged {name} 40", f"calibrate {name}",
                  f"wait settled {name} 15", f"control {name}"):
@@ -219,7 +219,7 @@ def _ready(session, name: str) -> None:
 def _track(session, name: str, fractions: tuple[float, ...]) -> list[float]:
     """Visit targets at these fractions of every master's range; the settled |q̂ − q_ref|,
     in units of each master's tolerance (0.02 rad, 1 mm), and q̂ against the truth."""
-    from runtime.commands import execute
+    from runtime.operator.commands import execute
 
     m = session.robot.get(name)
     lo, hi = m.body.q_lo, m.body.q_hi
@@ -246,7 +246,7 @@ def _track(session, name: str, fractions: tuple[float, ...]) -> list[float]:
 
 @pytest.fixture
 def session(built):
-    from runtime.run import RunOptions, open_session
+    from runtime.session.opening import RunOptions, open_session
 
     with open_session(RunOptions(bus="sim", generated=built, record=None), []) as s:
         yield s
@@ -273,9 +273,9 @@ def test_an_accepted_end_effector_attaches_and_tracks(ee, session):
 def test_check_ok_implies_attachs_checks_pass_on_the_generated_library(built):
     """The runtime's own check (the generated step, no CasADi) accepts what dwd check did,
     at the default rate, and names the same rest poses."""
-    from runtime.control_step import ControlStep
-    from runtime.module import CompiledModule
-    from runtime.wiring import resolve_wiring
+    from runtime.control.control_step import ControlStep
+    from runtime.model.module import CompiledModule
+    from runtime.model.wiring import resolve_wiring
 
     unit = CompiledModule.load(built / "motor_unit")
     arm = CompiledModule.load(built / ARMS[0])

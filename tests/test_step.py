@@ -15,8 +15,8 @@ def loaded(compiled):
 
 
 def control_step(loaded, name, period_s=0.002):
-    from runtime.control_step import ControlStep
-    from runtime.wiring import resolve_wiring
+    from runtime.control.control_step import ControlStep
+    from runtime.model.wiring import resolve_wiring
 
     mu, mods = loaded
     module = mods[name]
@@ -64,7 +64,7 @@ def composed_tick(sym, x, offsets):
 def test_step_matches_the_composed_symbolic_tick(name, loaded, specs):
     from dwd_codegen.functions import module_functions
     from dwd_codegen.model import build
-    from runtime.rest_poses import REST_OFFSET
+    from runtime.control.rest_poses import REST_OFFSET
 
     sym = {f.name(): f for f in module_functions(specs[name], build(specs[name]))}
     offsets = np.array([REST_OFFSET[m.type] for m in specs[name].masters])
@@ -219,7 +219,7 @@ def test_stalled_gripper_reports_the_object_width(loaded):
 
 
 def test_width_mode_is_refused_where_the_module_has_none(loaded):
-    from runtime.errors import RefusedCommand
+    from runtime.core.errors import RefusedCommand
 
     with pytest.raises(RefusedCommand, match="no width mode"):
         control_step(loaded, "multi_finger_gripper").command_width(0.02)
