@@ -24,7 +24,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from runtime.core.errors import DwdError
-from runtime.core.notes import Level, Note, NoteSink
+from runtime.core.notes import Level, Note, NoteSink, Repeats
 from runtime.model.catalog import Catalog
 from runtime.model.module import CompiledModule
 from runtime.motors.driver import MotorUnitDriver
@@ -40,21 +40,22 @@ T = TypeVar("T")
 class Session:
     """Everything `dwd run` runs, with one safe way in (`at_boundary`) and one way out (`close`)."""
 
-    def __init__(self, bus: Any, driver: MotorUnitDriver, robot: Robot, loop: ControlLoop,
-                 catalog: Catalog, sinks: list[NoteSink], seed: int = 0) -> None:
-        self.bus, self.driver, self.robot, self.loop, self.catalog = (
-            bus, driver, robot, loop, catalog)
+    def __init__(self, bus: Any, driver: MotorUnitDriver, robot: Robot, catalog: Catalog,
+                 sinks: list[NoteSink], *, rate_hz: float, realtime: bool, seed: int = 0) -> None:
+        self.bus, self.driver, self.robot, self.catalog = bus, driver, robot, catalog
         self.world = getattr(bus, "world", None)  # the simulated world's hands, if simulated
         self.sinks = sinks
+        self.loop = ControlLoop(driver, robot, rate_hz, realtime=realtime, notes=self.note,
+                                safety=SafetyMonitor(robot, self.note))
         self.rng = np.random.default_rng(seed)  # `target random`: deterministic for a seed
         self._queue: queue.SimpleQueue[tuple[Callable[[], Any], Future]] = queue.SimpleQueue()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.failure: BaseException | None = None
         self.recording: Any = None  # the SessionRecorder, when the session is recorded
+        #: warnings that repeat, counted for `status` (the console shows each one now and then)
+        self.repeats = Repeats()
         self._closed = False
-        loop.notes = self.note
-        loop.safety = SafetyMonitor(robot, self.note)
 
     # ------------------------------------------------------------------ notes
 
@@ -86,10 +87,8 @@ class Session:
                 self._drain()
                 self.loop.tick()
                 self.loop.pace()
-        except BaseException as exc:  # the loop died: make the robot safe, tell the operator
-            self.failure = exc
-            log.exception("control loop stopped")
-            self._emergency(f"control loop stopped: {exc}")
+        except BaseException as exc:
+            self._died(exc)
         finally:
             self._drain(cancel=True)
 
@@ -116,6 +115,13 @@ class Session:
         fut: Future = Future()
         self._queue.put((fn, fut))
         return fut.result(timeout=timeout_s)
+
+    def soon(self, fn: Callable[[], Any]) -> None:
+        """Run `fn` at the next tick boundary without waiting for it (from any thread)."""
+        if self._thread is None:
+            fn()
+        else:
+            self._queue.put((fn, Future()))
 
     def advance(self, seconds: float) -> None:
         """Let `seconds` of loop time pass (ticks here in lock-step, sleeps when threaded)."""
@@ -147,10 +153,20 @@ class Session:
         try:
             self.loop.tick()
         except Exception as exc:
-            self.failure = exc
-            log.error("control loop stopped: %r", exc)
-            self._emergency(f"control loop stopped: {exc!r}")
+            self._died(exc)
             raise
+
+    def _died(self, exc: BaseException) -> None:
+        """The loop raised (on its thread or here): log it once — with its traceback unless it
+        is an operator's error (a `DwdError`: one line) — and make the robot safe (every
+        module FREE); `failure` keeps it for the operator's one line."""
+        self.failure = exc
+        if isinstance(exc, DwdError):  # the operator's: the FREE notes and the CLI say it
+            log.info("control loop stopped: %s", exc)
+            self._emergency(f"control loop stopped: {exc}")
+        else:
+            log.error("control loop stopped: %r", exc, exc_info=exc)
+            self._emergency(f"control loop stopped: {exc!r}")
 
     def wait_ticks(self, n: int = 1) -> None:
         """Let `n` whole ticks go out (e.g. so zero torque has been sent)."""
