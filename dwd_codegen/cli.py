@@ -7,11 +7,11 @@ with exit code 2; progress is printed per module.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
+from dwd_codegen.checking import Checked, check_files, shown
 from dwd_codegen.errors import CodegenError, Problem, SpecError
 from runtime.core.errors import DwdError
 
@@ -19,12 +19,7 @@ DEFAULT_SOURCES = Path("morphologies")
 DEFAULT_OUT = Path("generated")
 
 
-def _shown(path: Path) -> str:
-    try:
-        rel = os.path.relpath(path)
-    except ValueError:
-        return str(path)
-    return str(path) if rel.startswith("..") else rel
+_shown = shown
 
 
 def _files(paths: list[str]) -> list[Path]:
@@ -40,139 +35,68 @@ def _files(paths: list[str]) -> list[Path]:
 
 def load_all(paths: list[Path], actuation: bool, motor_unit: Path | None = None,
              skipped: list[str] | None = None) -> list:
-    """Load every file, cross-check modules against the motor-unit; raise with all problems.
-
-    The motor-unit is `motor_unit` if given, else the one among `paths` or the
-    `motor_unit.yaml` in a module's own folder; modules with none are appended
-    to `skipped` (their motor-unit cross-checks did not run).
-    """
-    from dwd_codegen import spec as spec_mod
-    from dwd_codegen.checks import check_against_motor_unit
-
-    specs, problems = [], []
-    extra = [motor_unit] if motor_unit and motor_unit.resolve() not in {
-        p.resolve() for p in paths} else []
-    for path in [*paths, *extra]:
-        try:
-            specs.append(spec_mod.load(_shown(path)))
-        except SpecError as exc:
-            problems += exc.problems
-    explicit = None
-    if motor_unit:
-        explicit = next((s for s in specs if s.source == _shown(motor_unit)), None)
-        if isinstance(explicit, spec_mod.MotorUnitSpec):
-            specs = [s for s in specs if s is not explicit]
-        elif explicit is not None:
-            problems.append(Problem(_shown(motor_unit), "kind", "--motor-unit needs a "
-                                    f"motor_unit description, this is kind {explicit.kind}",
-                                    explicit.line_of("kind")))
-    problems += _same_names(specs)
-    units = _units_by_folder(specs, problems)
-    for s in specs:
-        if not isinstance(s, spec_mod.ModuleSpec):
-            continue
-        mu = explicit or units.get(Path(s.source).resolve().parent)
-        if isinstance(mu, spec_mod.MotorUnitSpec):
-            problems += check_against_motor_unit(s, mu)
-        elif mu is None and skipped is not None and not motor_unit:
-            skipped.append(s.source)
-        if actuation:
-            from dwd_codegen.actuation import check_actuation
-            from dwd_codegen.calibration_check import check_calibration
-            from dwd_codegen.model import build
-
-            problems += check_actuation(s, build(s))
-            problems += check_calibration(s, build(s), mu)
-    if problems:
-        raise SpecError(problems)
-    return specs
-
-
-def _same_names(specs: list) -> list[Problem]:
-    """Two descriptions of one name would build into the same generated/<name>/."""
-    first: dict[str, object] = {}
-    problems = []
-    for s in specs:
-        if s.name in first:
-            problems.append(Problem(s.source, "name", f"module '{s.name}' is also described by "
-                                    f"{first[s.name].source}; each description needs its own "
-                                    f"name (it names generated/{s.name}/)", s.line_of("name")))
-        else:
-            first[s.name] = s
-    return problems
-
-
-def _units_by_folder(specs: list, problems: list[Problem]) -> dict:
-    """folder → its motor-unit (from `specs`, else its motor_unit.yaml; False: unreadable)."""
-    from dwd_codegen import spec as spec_mod
-
-    units: dict = {}
-    for s in specs:
-        if isinstance(s, spec_mod.MotorUnitSpec):
-            folder = Path(s.source).resolve().parent
-            if folder in units:
-                problems.append(Problem(s.source, "kind", "a second motor-unit in this folder "
-                                        f"(also {units[folder].source}); keep one, or check "
-                                        "modules with --motor-unit FILE", s.line_of("kind")))
-            else:
-                units[folder] = s
-    for s in specs:
-        folder = Path(s.source).resolve().parent
-        beside = folder / "motor_unit.yaml"
-        if folder in units or not beside.is_file():
-            continue
-        if any(Path(t.source).resolve() == beside.resolve() for t in specs):
-            continue  # that file is a body module; reported by its own checks
-        try:
-            units[folder] = spec_mod.load(_shown(beside))
-        except SpecError as exc:
-            units[folder] = False
-            if not any(p.file == _shown(beside) for p in problems):
-                problems += exc.problems
-    return units
+    """Every description's static checks (no attach checks); SpecError with all problems."""
+    checked = check_files(paths, motor_unit, loop=False, actuation=actuation)
+    if skipped is not None:
+        skipped += checked.skipped
+    if checked.problems:
+        raise SpecError(checked.problems)
+    return checked.specs
 
 
 _SKIPPED = ("motor-unit cross-checks skipped: no motor_unit.yaml beside it; give "
             "--motor-unit FILE")
 
 
+def _rates(args: argparse.Namespace) -> list[float] | None:
+    if not getattr(args, "rate", None):
+        return None
+    bad = [r for r in args.rate if not 0 < r <= 10000]
+    if bad:
+        raise SpecError([Problem("--rate", "(option)", f"{bad[0]:g} Hz is not a control "
+                                 "rate; give the loop's rate in Hz, e.g. --rate 500")])
+    return args.rate
+
+
+def _print_problems(checked: Checked) -> None:
+    for p in checked.problems:
+        print(p, file=sys.stderr)
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     paths = _files(args.files)
-    skipped: list[str] = []
-    specs = load_all(paths, actuation=True, motor_unit=args.motor_unit, skipped=skipped)
-    if args.rate:
-        from dwd_codegen.rate_check import check_rates
-
-        bad = [r for r in args.rate if not 0 < r <= 10000]
-        if bad:
-            raise SpecError([Problem("--rate", "(option)", f"{bad[0]:g} Hz is not a control "
-                                     "rate; give the loop's rate in Hz, e.g. --rate 500")])
-        lines, problems = check_rates(specs, args.rate)
-        if problems:
-            raise SpecError(problems)
-        for line in lines:
-            print(line)
+    checked = check_files(paths, args.motor_unit, _rates(args))
+    for line in checked.lines:
+        print(line)
+    bad = set(checked.bad_files)
     for path in paths:
-        note = f" ({_SKIPPED})" if _shown(path) in skipped else ""
+        if _shown(path) in bad:
+            continue
+        note = f" ({_SKIPPED})" if _shown(path) in checked.skipped else ""
         print(f"{_shown(path)}: ok{note}")
-    return 0
+    _print_problems(checked)
+    return 2 if checked.problems else 0
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
+    """Build every module that passes the checks; report each one that does not (exit 2)."""
     from dwd_codegen import build as b
 
     t0 = time.perf_counter()
-    skipped: list[str] = []
-    specs = sorted(load_all(_files(args.files), actuation=True, motor_unit=args.motor_unit,
-                            skipped=skipped), key=b.spec_kind_order)
-    for source in skipped:
-        print(f"{source}: note: {_SKIPPED}", file=sys.stderr)
+    paths = _files(args.files)
     generator = b.generator_sha256()
     out = Path(args.out)
+    first = check_files(paths, args.motor_unit, loop=False)
+    stale = {s.name for s in first.specs if args.force or not b.is_current(
+        s, out / s.name, generator)}
+    checked = check_files(paths, args.motor_unit, loop=True, loop_for=stale)
+    specs = sorted(checked.specs, key=b.spec_kind_order)
+    for source in checked.skipped:
+        print(f"{source}: note: {_SKIPPED}", file=sys.stderr)
     pending, current = [], 0
     for spec in specs:
         folder = out / spec.name
-        if not args.force and b.is_current(spec, folder, generator):
+        if spec.name not in stale:
             print(f"{spec.name}: up to date", flush=True)
             current += 1
             continue
@@ -187,6 +111,11 @@ def cmd_generate(args: argparse.Namespace) -> int:
         _report(running.pop(0), b)
     print(f"generated {len(pending)} module(s), {current} up to date, in "
           f"{time.perf_counter() - t0:.1f} s -> {_shown(out)}/", flush=True)
+    if checked.problems:
+        _print_problems(checked)
+        print(f"not generated: {', '.join(checked.bad_files)} (its problems on stderr); "
+              "the others were", flush=True)
+        return 2
     return 0
 
 
@@ -198,6 +127,39 @@ def _report(item, b) -> None:
               f"gcc {gcc_s:.1f} s)", flush=True)
     else:
         print(f"{p.spec.name}: wrote manifest ({p.codegen_s:.1f} s)", flush=True)
+
+
+def cmd_new(args: argparse.Namespace) -> int:
+    from dwd_codegen.new_module import write_new
+
+    path = write_new(args.kind, args.name, Path(args.folder))
+    beside = "" if (path.parent / "motor_unit.yaml").is_file() else (
+        " (no motor_unit.yaml beside it: give --motor-unit FILE to check)")
+    print(f"wrote {_shown(path)}{beside}; next: dwd check {_shown(path)}, edit, check again, "
+          "then make generate")
+    return 0
+
+
+def cmd_migrate(args: argparse.Namespace) -> int:
+    from dwd_codegen.migrate import migrate_file, problems_left
+
+    if not args.files:
+        raise SpecError([Problem("dwd migrate", "FILE", "name the descriptions to rewrite")])
+    left = []
+    for path in map(Path, args.files):
+        if not path.is_file():
+            raise SpecError([Problem(str(path), "(file)", "no such file")])
+        m = migrate_file(path, args.motor_unit)
+        if m.text != path.read_text() and not args.dry_run:
+            path.write_text(m.text)
+        for note in m.notes:
+            print(f"{_shown(path)}: {note}")
+        if not m.notes:
+            print(f"{_shown(path)}: nothing to migrate")
+        left += problems_left(Path(_shown(path)), m)
+    for p in left:
+        print(p, file=sys.stderr)
+    return 2 if left else 0
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -227,9 +189,21 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument("files", nargs="*", help="YAML files (default: morphologies/*.yaml)")
     c.add_argument("--motor-unit", type=Path, help=_MOTOR_UNIT_HELP)
     c.add_argument("--rate", type=float, action="append", metavar="HZ",
-                   help="also refuse modules whose gains are unstable at this control rate "
-                        "(repeatable); needs the motor-unit file among the files")
+                   help="check attach's rest poses and stability at this control rate "
+                        "instead of the default 500 Hz (repeatable)")
     c.set_defaults(func=cmd_check)
+    n = sub.add_parser("new", help="write a commented description that passes check")
+    n.add_argument("kind", choices=("arm", "end_effector"))
+    n.add_argument("name", help="the module's name (the file is FOLDER/NAME.yaml)")
+    n.add_argument("--folder", default=str(DEFAULT_SOURCES),
+                   help="where to write it (default: morphologies)")
+    n.set_defaults(func=cmd_new)
+    mig = sub.add_parser("migrate", help="rewrite keys of an earlier schema (kp/kd/ki, tol)")
+    mig.add_argument("files", nargs="*", help="YAML files to rewrite in place")
+    mig.add_argument("--motor-unit", type=Path, help="for the rotors' inertia (default: "
+                     "motor_unit.yaml beside each file)")
+    mig.add_argument("--dry-run", action="store_true", help="report, do not write")
+    mig.set_defaults(func=cmd_migrate)
     bench = sub.add_parser("bench", help="benchmarks that need CasADi (compute)")
     bench.add_argument("what", choices=("compute",))
     bench.add_argument("rest", nargs=argparse.REMAINDER)

@@ -15,6 +15,7 @@ import casadi as ca
 
 from dwd_codegen.model import WireModel
 from dwd_codegen.solvers import box_qp, box_qp_kkt_ok
+from runtime.control.rest_poses import REST_OFFSET, UNMET_SHARE
 
 MU0 = 1e-9        # initial Levenberg-Marquardt damping, relative to trace(GᵀG)/n
 QP_FEAS_TOL = 1e-9  # N: how far a free candidate may overshoot a bound before it is refused
@@ -23,8 +24,11 @@ KKT_TOL = 1e-9
 # norms, each a handful of flops. Cost differences below what it implies are noise.
 COST_NOISE_ULPS = 16
 EPS = 2.220446049250313e-16
-SAT_FRACTION = 0.05  # τ_ref unmet by more than this share counts as saturation (the QP's own
-SAT_FLOOR = 1e-9     # trade-off leaves 1/(1 + Λ σ²(G)) of it, ≪ 5 % with the shipped Λ)
+# τ_ref unmet by more than this share, and more than the torque that moves the pose by
+# REST_OFFSET against the loop's stiffness M·ω², counts as saturation: the rest test's bound
+# (runtime/control/rest_poses.py), so a pose that passes it runs with its integral action
+SAT_FRACTION = UNMET_SHARE
+SAT_FLOOR = 1e-12
 
 
 def loaded_lengths(model: WireModel) -> ca.Function:
@@ -172,20 +176,20 @@ def integrator(model: WireModel) -> ca.Function:
     """Conditional integration: add the step unless it would wind up a torque that goes unmet.
 
     A master's integrator holds while the QP leaves more than SAT_FRACTION of its
-    τ_ref unmet (tension limits) in the direction the step would push, and in
-    tension mode (`hold`); it is clamped to ±i_limit either way.
+    τ_ref, and more than `unmet_floor`, unmet (tension limits) in the direction the
+    step would push, and in tension mode (`hold`); it is clamped to ±i_limit either way.
     """
     nq = model.q.numel()
-    integ, step, tau, unmet, limit = (ca.SX.sym(n, nq) for n in (
-        "integ", "integ_step", "tau_ref", "tau_unmet", "i_limit"))
+    integ, step, tau, unmet, limit, floor = (ca.SX.sym(n, nq) for n in (
+        "integ", "integ_step", "tau_ref", "tau_unmet", "i_limit", "unmet_floor"))
     hold = ca.SX.sym("hold")
-    saturated = ca.logic_and(ca.fabs(unmet) > SAT_FRACTION * ca.fabs(tau) + SAT_FLOOR,
+    saturated = ca.logic_and(ca.fabs(unmet) > SAT_FRACTION * ca.fabs(tau) + floor + SAT_FLOOR,
                              unmet * step > 0)
     held = ca.logic_or(hold, saturated)
     nxt = ca.fmin(ca.fmax(integ + ca.if_else(held, 0, step), -limit), limit)
-    return ca.Function("integrator", [integ, step, tau, unmet, limit, hold], [nxt, held],
-                       ["integ", "integ_step", "tau_ref", "tau_unmet", "i_limit", "hold"],
-                       ["integ_next", "held"])
+    return ca.Function("integrator", [integ, step, tau, unmet, limit, hold, floor], [nxt, held],
+                       ["integ", "integ_step", "tau_ref", "tau_unmet", "i_limit", "hold",
+                        "unmet_floor"], ["integ_next", "held"])
 
 
 def motor_damping(model: WireModel) -> ca.Function:
@@ -274,7 +278,7 @@ def measured_lengths(theta: Sym, omega: Sym, theta0: Sym, radius: Sym, sign: Sym
     return l, -wind * omega, wind
 
 
-def step(model: WireModel, fns: dict[str, ca.Function]) -> ca.Function:
+def step(model: WireModel, fns: dict[str, ca.Function], offsets: list[float]) -> ca.Function:
     """One tick: motor angles → q̂ → dq̂ → τ_ref → f_ref → motor torques, fused for one C call.
 
     In tension mode (end-effectors) the commanded tension `f_cmd`, clamped to the
@@ -292,7 +296,7 @@ def step(model: WireModel, fns: dict[str, ca.Function]) -> ca.Function:
     strain = x["compliance"] * x["f_applied"]
     est = fns["estimator"](l=l, l0=x["l0"], q_prev=x["q_prev"], q_lo=x["q_lo"], q_hi=x["q_hi"],
                            tol=x["tol"], strain=strain, l_extra=x["l_extra"])
-    post = _after_estimate(model, fns, sizes)
+    post = _after_estimate(model, fns, sizes, offsets)
     measured = {"q_hat": est["q_hat"], "dl": dl, "strain": strain, "wind": wind}
     after = post(**{n: measured[n] if n in measured else x[n] for n in POST_INPUTS})
     out = {**after, "q_hat": est["q_hat"], "residual": est["residual"],
@@ -309,7 +313,7 @@ POST_INPUTS = ("q_hat", "dl", "strain", "wind", "q_ref", "dq_ref", "integ", "dt"
 
 
 def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
-                    sizes: dict[str, int]) -> ca.Function:
+                    sizes: dict[str, int], offsets: list[float]) -> ca.Function:
     """Velocity, inertia, follower, QP, integrator, torques and motor damping as one SX function.
 
     The same functions the tests check one by one, inlined and with common
@@ -331,8 +335,10 @@ def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
     f_cmd = ca.fmin(ca.fmax(x["f_cmd"], x["f_min"]), x["f_max"])
     f_ref = ca.if_else(mode, f_cmd, qp["f_ref"])
     unmet = tau_ref + G.T @ f_ref
+    floor = ca.DM(offsets) * ca.diag(M) * x["omega_n"] ** 2  # the rest test's floor
     integ = fns["integrator"](integ=x["integ"], integ_step=follow["integ_step"],
-                              tau_ref=tau_ref, tau_unmet=unmet, i_limit=x["i_limit"], hold=mode)
+                              tau_ref=tau_ref, tau_unmet=unmet, i_limit=x["i_limit"], hold=mode,
+                              unmet_floor=floor)
     damping = fns["motor_damping"](G=G, dq_ref=x["dq_ref"], e=x["q_ref"] - q,
                                    omega_n=x["omega_n"], zeta=x["zeta"], strain=x["strain"],
                                    wind=x["wind"], kd_motor=x["kd_motor"], tension_mode=mode)
@@ -344,8 +350,10 @@ def _after_estimate(model: WireModel, fns: dict[str, ca.Function],
                        [ca.cse(o) for o in outputs.values()], list(POST_INPUTS), list(outputs))
 
 
-def control_functions(model: WireModel, max_iter: int) -> list[ca.Function]:
+def control_functions(model: WireModel, max_iter: int,
+                      joint_types: tuple[str, ...]) -> list[ca.Function]:
+    """`joint_types`: each master's (revolute | prismatic), for the integrator's floor."""
     fns = {f.name(): f for f in (loaded_lengths(model), inertia(model),
                                  estimator(model, max_iter), velocity(model), follower(model),
                                  tension_qp(model), integrator(model), motor_damping(model))}
-    return [*fns.values(), step(model, fns)]
+    return [*fns.values(), step(model, fns, [REST_OFFSET[t] for t in joint_types])]

@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from runtime.control.stability import DEFAULT_RATE_HZ
 from runtime.core.errors import ConfigError
 from runtime.core.notes import NoteSink
 from runtime.model.catalog import Catalog
@@ -29,7 +30,6 @@ from runtime.robot.robot import Robot
 from runtime.session.recording import SessionRecorder
 from runtime.session.session import Session
 
-DEFAULT_RATE_HZ = 500.0
 #: the recording keeps one row per ceil(rate / this) ticks (10 ms): ≤ 15 MB per simulated
 #: minute at 500 Hz with an arm and an end-effector (tests/test_recording_size.py)
 DEFAULT_RECORD_HZ = 100.0
