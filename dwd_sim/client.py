@@ -239,7 +239,7 @@ class RemoteWorld:
 
     CALLS = frozenset({"attached", "attach", "detach", "place_objects", "object_width",
                        "points", "pull", "load_joint", "release", "slip_wire", "break_wire",
-                       "repair_wire", "config"})
+                       "repair_wire", "config", "as_built"})
     TRUTH_PERIOD_S = 0.01
 
     def __init__(self, bus: SimClientBus) -> None:

@@ -136,14 +136,14 @@ def test_a_short_run_gives_the_issues_json(capsys, generated):
     from dwd_lab.bench_tracking import main
 
     assert main(["--json", "--rate", "100", "--steps", "2", "--continuum", "2", "--hold",
-                 "0.4", "--jobs", "1", "--generated", str(GENERATED)]) == 0
+                 "0.4", "--jobs", "1", "--as-built", "0", "--generated", str(GENERATED)]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["rate_hz"] == 100 and doc["targets"] == 4
     assert set(doc["rmse"]) == {"q_vs_qhat", "qref_vs_qhat", "qref_vs_q"}
     assert doc["paper"] == {"q_vs_qhat": 0.087, "qref_vs_qhat": 0.145, "qref_vs_q": 0.177}
     for key in ("settled", "overshoot", "order", "move", "hold_s"):
         assert key in doc
-    # robot 0 as built (the default): within the paper's figures, not a matched model's
+    # robot 0 as built: within the paper's figures, not a matched model's
     assert doc["as_built"] == 0
     assert all(0 < v < doc["paper"][k] for k, v in doc["rmse"].items()), doc["rmse"]
     pm = doc["paper_measure"]

@@ -219,3 +219,16 @@ def test_the_fault_hooks_reach_the_motors_in_the_other_process():
         assert bus.unit.motors[first.can_id].mode is p.MotorMode.RESET
         with pytest.raises(AttributeError):
             bus.unit.motors[first.can_id].faults.no_such_hook = 1
+
+
+def test_every_hand_of_the_world_reaches_the_simulators_process():
+    """Each public method of the in-process world is a call the remote world forwards (or
+    `truth`, which it reads itself): a hand added to one and not the other is caught here."""
+    import inspect
+
+    from dwd_sim.client import RemoteWorld
+    from dwd_sim.world import SimWorld
+
+    public = {n for n, _ in inspect.getmembers(SimWorld, inspect.isfunction)
+              if not n.startswith("_")}
+    assert public - {"truth"} == set(RemoteWorld.CALLS), public ^ set(RemoteWorld.CALLS)
