@@ -121,7 +121,8 @@ def test_a_signal_leaves_zero_torque_then_stop_on_every_motor(tmp_path, sig, cod
     series = read_series(rrd)
     ticks = series["/loop/tick"]
     q_hat = series[f"/{arm}/joints/{_first_master(arm)}/q_hat"]
-    assert len(ticks[0]) > 100 and q_hat[0][0] > 0.0  # its columns since attach
+    # its columns since attach: a row per 5 ticks at 500 Hz (the recording's 100 Hz rows)
+    assert len(ticks[0]) > 20 and q_hat[0][0] > 0.0
     assert ticks[1][-1] + 1 >= 100 and np.all(np.diff(ticks[1]) > 0)
     assert read_rows(rrd)["/log"] >= 2  # the attach and the signal's FREE are in the text log
 
