@@ -48,7 +48,7 @@ def test_motors_turn_freely_until_the_features_engage(generated, cfg):
         assert plant.truth().path_engaged.sum() == 1
     run(plant, [20, 20, 20, 0], 0.2)  # only s0 engaged: only m1 tensions its wire
     truth = plant.truth()
-    assert path(truth, "s0") > 10.0
+    assert path(truth, "s0") > 5.0  # of the 20 N: the friction of a pulley dragging the arm
     # the arm drags the other wires out of their free pulleys: only their friction holds them
     held = cfg.wdu.friction_n + cfg.wdu.friction_per_tension * 5 + 1
     assert max(path(truth, "s1"), path(truth, "s2")) < held
