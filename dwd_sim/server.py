@@ -27,6 +27,7 @@ then drops them to reset mode by themselves; the server reports when, and exits.
 from __future__ import annotations
 
 import contextlib
+import gc
 import heapq
 import itertools
 import json
@@ -48,14 +49,27 @@ from runtime.motors.bus_time import BITRATE, frame_bits
 ACCEPT_TIMEOUT_S = 60.0
 HOST_GONE_WAIT_S = 3.0  # how long the motors get to time out alone after the host died
 WARN_EVERY_S = 10.0  # the plant's lag behind the wall clock: said at most this often
-PRIORITY_NICE = -10  # real time: ahead of ordinary processes (root or CAP_SYS_NICE)
+PRIORITY_FIFO = 10  # real time: SCHED_FIFO, above every ordinary process (root or CAP_SYS_NICE)
+PRIORITY_NICE = -10  # else: ahead of ordinary processes by niceness
+GIL_SWITCH_S = 2e-4  # the bus thread waits at most this for the clock thread's Python
 
 
 def _answer_first() -> None:
     """Real time: the motors answer within microseconds on the robot, whatever else the
-    computer does; ask the scheduler to run this process before ordinary ones (the host's
-    loop too is a real-time task on the robot: docs/robot.md). Without the right to, it runs
-    at ordinary priority, and says so once."""
+    computer does. Ask the scheduler to run this process before ordinary ones (SCHED_FIFO,
+    inherited by the threads started after it; the host's loop too is a real-time task on
+    the robot: docs/robot.md), let the bus thread take the interpreter from the clock thread
+    within `GIL_SWITCH_S` (Python's default is 5 ms, more than two periods), and keep the
+    collector from walking the plant's objects mid-tick. Without the right to a real-time
+    class, a negative niceness; without either, ordinary priority, said once."""
+    sys.setswitchinterval(GIL_SWITCH_S)
+    gc.collect()
+    gc.freeze()  # what exists now (the plant, the firmware) is never scanned again
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PRIORITY_FIFO))
+        return
+    except (OSError, AttributeError):
+        pass
     try:
         os.setpriority(os.PRIO_PROCESS, 0, PRIORITY_NICE)
     except OSError as e:

@@ -32,6 +32,7 @@ from runtime.robot.robot import Robot
 from runtime.robot.safety import SafetyMonitor
 from runtime.robot.states import Request, State
 from runtime.session.loop import ControlLoop
+from runtime.session.priority import claim_realtime
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -82,6 +83,10 @@ class Session:
             self._thread.start()
 
     def _run(self) -> None:
+        if self.loop.realtime:
+            why = claim_realtime()
+            if why is not None:
+                self.say("loop", "priority", why, Level.WARN)
         try:
             while not self._stop.is_set():
                 self._drain()
