@@ -105,8 +105,9 @@ def run_rate(rate_hz: float, seconds: float, generated: Path, arm: str, ee: str,
         runs.append({"rate_hz": rate_hz, "recording": False,
                      **_measure(s, seconds, arm, ee, poses)})
         if record_dir is not None:
-            rec = Recorder.open(record_dir / f"bench-loop-{rate_hz:g}hz.rrd")
-            recorder = SessionRecorder(rec, s, truth_every=max(1, round(rate_hz / 100)))
+            rec = Recorder.open(record_dir / f"bench-loop-{rate_hz:g}hz.rrd",
+                                every=opts.record_every)  # as `dwd run` records
+            recorder = SessionRecorder(rec, s)
             s.at_boundary(lambda: recorder.attach_to(s))
             try:
                 runs.append({"rate_hz": rate_hz, "recording": True,

@@ -233,18 +233,22 @@ class RemoteWorld:
     Real time: the truth is read off the caller's thread. A reader thread fetches it every
     `TRUTH_PERIOD_S` once it is first asked for, and `truth()` returns the latest (its
     `time_s` says which instant), so the loop never waits for the plant's lock or the
-    socket; after a hand changed the world, the next `truth()` reads afresh. Lock-step: each
-    `truth()` is a call, of this very instant.
+    socket; after a hand changed the world, the next `truth()` reads afresh. The true
+    points of a module (`points(name)`, the recorder's 3D truth) are fetched by the same
+    thread once asked for, every `POINTS_PERIOD_S`. Lock-step: each is a call, of this very
+    instant.
     """
 
     CALLS = frozenset({"attached", "attach", "detach", "place_objects", "object_width",
-                       "points", "pull", "load_joint", "release", "slip_wire", "break_wire",
+                       "pull", "load_joint", "release", "slip_wire", "break_wire",
                        "repair_wire", "config", "as_built"})
     TRUTH_PERIOD_S = 0.01
+    POINTS_PERIOD_S = 1.0 / 30.0
 
     def __init__(self, bus: SimClientBus) -> None:
         self._bus = bus
         self._latest: Any = None
+        self._points: dict[str, Any] = {}  # real time: the latest true points per module
         self._changes = 0  # hands that changed the world: a truth read before one is stale
         self._reader: threading.Thread | None = None
 
@@ -255,18 +259,33 @@ class RemoteWorld:
         def call(*args: Any) -> Any:
             self._changes += 1
             self._latest = None
+            self._points = {}
             return self._bus._call("world", name, *args)
         return call
+
+    def points(self, module: str) -> Any:
+        """True 3×n points of `module` (`SimWorld.points`); real time: the reader's latest."""
+        bus = self._bus
+        if bus.answers_at_once:
+            return bus._call("world", "points", module)
+        self._start_reader()
+        latest = self._points.get(module)
+        if latest is None:
+            latest = self._points[module] = bus._call("world", "points", module)
+        return latest
+
+    def _start_reader(self) -> None:
+        if self._reader is None:
+            self._reader = threading.Thread(target=self._read, name="dwd-sim-truth",
+                                            daemon=True)
+            self._reader.start()
 
     def truth(self) -> Any:
         """The simulator's ground truth (`dwd_sim.truth_types.Truth`)."""
         bus = self._bus
         if bus.answers_at_once:
             return bus._call("world", "truth")
-        if self._reader is None:
-            self._reader = threading.Thread(target=self._read, name="dwd-sim-truth",
-                                            daemon=True)
-            self._reader.start()
+        self._start_reader()
         latest = self._latest
         if latest is None:
             latest = self._latest = bus._call("world", "truth")
@@ -274,14 +293,26 @@ class RemoteWorld:
 
     def _read(self) -> None:
         bus = self._bus
+        points_due = 0.0
         while not bus._is_shutdown and bus.gone is None:
             changes = self._changes
             try:
                 truth = bus._call("world", "truth")
             except Exception:  # the robot went away or the bus closed: the loop will say so
                 return
+            points = {}
+            if self._points and time.monotonic() >= points_due:
+                points_due = time.monotonic() + self.POINTS_PERIOD_S
+                for m in list(self._points):
+                    try:
+                        points[m] = bus._call("world", "points", m)
+                    except can.CanError:
+                        return
+                    except Exception:  # detached meanwhile: the next ask says so itself
+                        self._points.pop(m, None)
             if changes == self._changes:
                 self._latest = truth
+                self._points.update(points)
             time.sleep(self.TRUTH_PERIOD_S)
 
 

@@ -142,6 +142,31 @@ def test_blocks_come_and_go_with_their_modules(tmp_path):
     assert all(z[t] == 3 * round(t * 1e3) for t in z) and min(z) == pytest.approx(1.0)
 
 
+def test_one_row_per_group_of_ticks_keeps_the_last_tick_and_the_groups_extremes(tmp_path):
+    """`every` = 5: the loop fills a whole row only when `records_next` says so; the row is
+    the group's last tick, and the MAX/MIN columns hold the worst over the five ticks."""
+    path = tmp_path / "every.rrd"
+    with Recorder.open(path, every=5) as rec:
+        loop = rec.scalars("loop", ["tick_us", "tick"])
+        est = rec.scalars("est", ["converged", "residual"])
+        asked = []
+        for k in range(50):
+            asked.append(rec.records_next)
+            loop.row[:] = (1000.0 if k == 12 else k, k)
+            est.row[:] = (0.0 if k == 31 else 1.0, k / 10)
+            rec.end_tick(k * 1e-3)
+    assert asked == [k % 5 == 4 for k in range(50)]
+    tick, tick_us = read_scalars(path, "/loop/tick"), read_scalars(path, "/loop/tick_us")
+    assert sorted(tick.values()) == list(range(4, 50, 5))  # the last tick of each group
+    times = sorted(tick)
+    assert tick_us[times[2]] == 1000.0 and tick_us[times[1]] == 9.0  # ticks 10-14: the worst
+    assert times == pytest.approx([k * 1e-3 for k in range(4, 50, 5)])
+    conv = read_scalars(path, "/est/converged")
+    assert min(conv.values()) == 0.0 and conv[times[6]] == 0.0  # tick 31 is in the 7th group
+    resid = read_scalars(path, "/est/residual")
+    assert resid[times[0]] == pytest.approx(0.4)  # a SAMPLE column: the group's last tick
+
+
 def test_a_killed_writer_leaves_a_readable_file_and_the_loop_goes_on(tmp_path, caplog):
     path = tmp_path / "killed.rrd"
     with caplog.at_level(logging.WARNING), Recorder.open(path) as rec:

@@ -223,7 +223,8 @@ def test_the_fault_hooks_reach_the_motors_in_the_other_process():
 
 def test_every_hand_of_the_world_reaches_the_simulators_process():
     """Each public method of the in-process world is a call the remote world forwards (or
-    `truth`, which it reads itself): a hand added to one and not the other is caught here."""
+    `truth` and `points`, which it reads itself, off the loop's thread in real time): a hand
+    added to one and not the other is caught here."""
     import inspect
 
     from dwd_sim.client import RemoteWorld
@@ -231,4 +232,6 @@ def test_every_hand_of_the_world_reaches_the_simulators_process():
 
     public = {n for n, _ in inspect.getmembers(SimWorld, inspect.isfunction)
               if not n.startswith("_")}
-    assert public - {"truth"} == set(RemoteWorld.CALLS), public ^ set(RemoteWorld.CALLS)
+    read = {"truth", "points"}
+    assert all(callable(getattr(RemoteWorld, n, None)) for n in read)
+    assert public - read == set(RemoteWorld.CALLS), public ^ set(RemoteWorld.CALLS)

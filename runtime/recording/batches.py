@@ -13,7 +13,8 @@ the stream send what is held.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -92,17 +93,53 @@ def held(times_s: np.ndarray, values: np.ndarray, at_s: np.ndarray) -> np.ndarra
 
 SAMPLE, MAX, MIN = 0, 1, 2
 
+#: what one row of `every` ticks keeps of a column, by its leaf: the last tick's value
+#: (SAMPLE), or the worst over the ticks it stands for (the loop's slowest tick, the most
+#: estimator iterations, a QP that failed once)
+REDUCE = {"tick_us": MAX, "period_us": MAX, "iterations": MAX, "tau_unmet": MAX, "tick": MAX,
+          "converged": MIN, "qp_ok": MIN}
 
-def reduce(ns: np.ndarray, columns: np.ndarray, every: int, how: np.ndarray
-           ) -> tuple[np.ndarray, np.ndarray]:
-    """One row per `every` rows of a window (from its first): per column `how` SAMPLE (the
-    first row's value), MAX or MIN (over the rows, NaN ignored)."""
-    if every <= 1 or len(ns) == 0:
-        return ns, columns
-    starts = np.arange(0, len(ns), every)
-    out = columns[:, starts]
-    for kind, fn in ((MAX, np.fmax), (MIN, np.fmin)):
-        rows = np.flatnonzero(how == kind)
-        if rows.size:
-            out[rows] = fn.reduceat(columns[rows], starts, axis=1)
-    return ns[starts], out
+
+class Extremes:
+    """The control side's reduction of `every` ticks to one row (`Recorder.end_tick`).
+
+    Only the tick that ends a group of `every` is recorded, so the loop computes a whole row
+    once per group; the few MAX/MIN columns are folded in on every tick (NaN ignored).
+    """
+
+    def __init__(self, every: int) -> None:
+        self.every = max(1, int(every))
+        self.phase = 0  # ticks of the current group before this one
+        self._version = -1
+        self._max_cols = self._min_cols = np.zeros(0, dtype=np.intp)
+        self._max = self._min = np.zeros(0)
+
+    @property
+    def records_next(self) -> bool:
+        return self.phase == self.every - 1
+
+    def take(self, row: np.ndarray, version: int, schema: Callable[[], Any]) -> bool:
+        """Fold this tick's complete `row` in; True on the tick that is recorded (its row then
+        holds the group's extremes). `version`/`schema`: the column layout (a new one starts
+        the fold afresh)."""
+        if self.every == 1:
+            return True
+        if version != self._version:
+            self._version = version
+            how = [(c, REDUCE.get(p.rsplit("/", 1)[-1], SAMPLE)) for c, p in schema()]
+            self._max_cols = np.array([c for c, h in how if h == MAX], dtype=np.intp)
+            self._min_cols = np.array([c for c, h in how if h == MIN], dtype=np.intp)
+            self._max = np.full(len(self._max_cols), np.nan)
+            self._min = np.full(len(self._min_cols), np.nan)
+        mx, mn = self._max_cols, self._min_cols
+        if self.phase < self.every - 1:
+            self.phase += 1
+            np.fmax(self._max, row[mx], out=self._max)
+            np.fmin(self._min, row[mn], out=self._min)
+            return False
+        self.phase = 0
+        row[mx] = np.fmax(self._max, row[mx])
+        row[mn] = np.fmin(self._min, row[mn])
+        self._max.fill(np.nan)
+        self._min.fill(np.nan)
+        return True

@@ -26,7 +26,6 @@ import subprocess
 import time
 from collections import deque
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,9 +34,11 @@ import numpy as np
 from runtime.core.errors import ConfigError
 from runtime.recording import lifecycle
 from runtime.recording import transport as tp
+from runtime.recording.batches import Extremes
 from runtime.recording.columns import ColumnTable, ScalarBlock, flat_view
 from runtime.recording.items import ItemsMixin
 from runtime.recording.layout import RecordingLayout
+from runtime.recording.stats import RecorderStats
 from runtime.recording.writer_process import RecorderError, check_new_rrd, start_writer
 
 __all__ = ["Recorder", "RecorderError", "RecorderStats"]
@@ -47,24 +48,13 @@ log = logging.getLogger(__name__)
 TRANSPORTS = ("shm", "pipe")
 
 
-@dataclass(slots=True)
-class RecorderStats:
-    """Counters over a recording's life; `dropped_*` should stay 0."""
-
-    ticks: int = 0  # end_tick calls
-    handed_ticks: int = 0  # ticks handed to the writer
-    blocks: int = 0
-    dropped_ticks: int = 0  # no free slot (writer behind) or writer gone
-    dropped_items: int = 0  # events, states or drawings that did not fit
-    writer_died: bool = False
-
-
 class Recorder(ItemsMixin):
     """One `.rrd` and its writer process; use `Recorder.open(path, …)` as a context manager."""
 
     def __init__(self, path: Path, *, proc: subprocess.Popen, cmd_fd: int, ret_fd: int,
                  slots: tp.SlotFile | None, rows: int, columns: int, transport: str,
-                 block_s: float, max_items: int, wait_when_behind: bool = False) -> None:
+                 block_s: float, max_items: int, wait_when_behind: bool = False,
+                 every: int = 1) -> None:
         self.path = path
         self.stats = RecorderStats()
         self.transport = transport
@@ -78,6 +68,7 @@ class Recorder(ItemsMixin):
         self._wait = wait_when_behind
         self._table = ColumnTable(columns)
         self._pulls: list[tuple[np.ndarray, np.ndarray]] = []  # (block row, source) per tick
+        self._extremes = Extremes(every)
         self._items: deque[tuple] = deque()
         self._strips_sent: dict[str, object] = {}
         self._sent_version = -1
@@ -100,12 +91,11 @@ class Recorder(ItemsMixin):
              every: int = 1, optimize: bool = True) -> Recorder:
         """Start the writer on a new `.rrd` (refused if the file exists: nothing is overwritten).
 
-        A block is handed over every `block_s` of wall time or `block_rows`
-        ticks. `wait_when_behind=True` is for lock-step runs only: when every
-        slot is with the writer, the tick waits for one instead of dropping
-        (simulated time waits too); a real-time loop keeps the default. `every` = k keeps
-        one row per k ticks in the file (the writer's `batches.reduce`); `optimize`: rerun's
-        compaction when the file is finished.
+        A block is handed over every `block_s` of wall time or `block_rows` rows.
+        `wait_when_behind=True` (lock-step only): with every slot at the writer the tick waits
+        for one instead of dropping. `every` = k: one row per k ticks, the k-th's with the
+        group's extremes (`batches.Extremes`; `records_next` says when to fill a whole row).
+        `optimize`: rerun's compaction when the file is finished.
         """
         path = Path(path)
         check_new_rrd(path)
@@ -119,7 +109,7 @@ class Recorder(ItemsMixin):
             writer = start_writer(path, application_id=application_id,
                                   recording_name=recording_name or path.stem, timeline=timeline,
                                   shared=shared, start_timeout_s=start_timeout_s,
-                                  every=max(1, int(every)), optimize=optimize)
+                                  optimize=optimize)
         except BaseException:
             if shared:
                 shared.close()
@@ -127,7 +117,8 @@ class Recorder(ItemsMixin):
         log.info("recording to %s", path)
         return cls(path, proc=writer.proc, cmd_fd=writer.cmd_fd, ret_fd=writer.ret_fd,
                    slots=shared, rows=block_rows, columns=max_columns, transport=transport,
-                   block_s=block_s, max_items=max_items, wait_when_behind=wait_when_behind)
+                   block_s=block_s, max_items=max_items, wait_when_behind=wait_when_behind,
+                   every=every)
 
     def __enter__(self) -> Recorder:
         return self
@@ -165,16 +156,26 @@ class Recorder(ItemsMixin):
         block.row = np.full(len(block.paths), np.nan)  # writes to a dead handle go nowhere
         self._restart_block()
 
+    every = property(lambda self: self._extremes.every, doc="ticks per recorded row")
+
+    @property
+    def records_next(self) -> bool:
+        """Whether the next `end_tick` writes a row; on the others only MAX/MIN columns count."""
+        return self._extremes.records_next
+
     def end_tick(self, t_s: float) -> None:
         """This tick's rows are complete; `t_s` is its time on the timeline (seconds)."""
         self.stats.ticks += 1
+        for row, src in self._pulls:
+            row[...] = src
+        table = self._table
+        if not self._extremes.take(table.current, table.version, table.schema):
+            return
         n = self._n
         if n < 0:
             if not self._no_slot(t_s):
                 return
             n = 0
-        for row, src in self._pulls:
-            row[...] = src
         self._times[n] = t_s
         self._data[n] = self._src
         n += 1
@@ -384,12 +385,12 @@ class Recorder(ItemsMixin):
         """No slot held at a tick: True if one is free again (this tick is recorded)."""
         if not self._usable():
             if self._dead:
-                self.stats.dropped_ticks += 1
+                self.stats.dropped_ticks += self._extremes.every
             return False
         if self._drop_from is None:
             self._drop_from = t_s
         if not self._acquire():
-            self.stats.dropped_ticks += 1
+            self.stats.dropped_ticks += self._extremes.every
             return False
         log.warning("recorder: the writer fell behind; ticks from t=%.3f s to before t=%.3f s "
                     "were not recorded (%d dropped so far)", self._drop_from, t_s,

@@ -38,7 +38,7 @@ import rerun as rr
 
 from runtime.recording import paths
 from runtime.recording import transport as tp
-from runtime.recording.batches import MAX, MIN, SAMPLE, WindowBuffer, reduce, thin
+from runtime.recording.batches import WindowBuffer, thin
 from runtime.recording.blueprint import blueprint, state_configuration
 from runtime.recording.layout import RecordingLayout
 from runtime.recording.style import drawing_style, series_style
@@ -49,9 +49,6 @@ log = logging.getLogger("dwd.recorder.writer")
 WINDOW_S = 1.0
 #: the order of a series' instances (the rest by name): the same in every layout
 ORDER = {leaf: k for k, leaf in enumerate(paths.SERIES)}
-#: what one row of `every` ticks keeps of a column (batches.reduce), by its leaf
-REDUCE = {"tick_us": MAX, "period_us": MAX, "iterations": MAX, "tau_unmet": MAX, "tick": MAX,
-          "converged": MIN, "qp_ok": MIN}
 
 #: a block's flush takes milliseconds; one that takes this long is a sink that stopped
 FLUSH_TIMEOUT_S = 5.0
@@ -72,16 +69,14 @@ class _Series:
 class _Schema:
     columns: np.ndarray  # column index of each live recorder column
     series: tuple[_Series, ...]
-    how: np.ndarray  # per column: batches.SAMPLE, MAX or MIN
 
 
 class Writer:
     """Turns the control side's messages into rerun calls on one recording stream."""
 
     def __init__(self, rec: rr.RecordingStream, timeline: str, slots: tp.SlotFile | None,
-                 ret_fd: int, path: str | None = None, every: int = 1) -> None:
+                 ret_fd: int, path: str | None = None) -> None:
         self.rec, self.timeline, self.slots, self.ret_fd = rec, timeline, slots, ret_fd
-        self.every = every  # keep one row per this many ticks (batches.reduce)
         self.path = path
         self._sizes = [0, 0]  # the file's size after the last two blocks
         self._schemas: dict[int, _Schema] = {}
@@ -130,9 +125,8 @@ class Writer:
             g.sort(key=lambda x: (ORDER.get(x[1], len(ORDER)), x[1]))
         series = tuple(_Series(e, np.array([k for k, _ in g], dtype=np.intp),
                                tuple(i for _, i in g)) for e, g in grouped.items())
-        how = np.array([REDUCE.get(p.rsplit("/", 1)[-1], SAMPLE) for _, p in columns])
         self._schemas[version] = _Schema(np.array([c for c, _ in columns], dtype=np.intp),
-                                         series, how)
+                                         series)
         for s in series:
             if self._styled.get(s.entity) != s.instances:
                 self._styled[s.entity] = s.instances
@@ -162,7 +156,6 @@ class Writer:
     def _send(self, schema: _Schema, windows: Any) -> None:
         sent = False
         for ns, columns in windows:
-            ns, columns = reduce(ns, columns, self.every, schema.how)
             times = ns.view("timedelta64[ns]")
             for s in schema.series:
                 values = columns[s.rows]  # instances × rows
@@ -310,7 +303,6 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--application-id", default="dwd")
     ap.add_argument("--recording-name", default="")
     ap.add_argument("--timeline", default="sim_time")
-    ap.add_argument("--every", type=int, default=1)
     ap.add_argument("--no-optimize", action="store_true")
     ap.add_argument("--shm-fd", type=int)
     ap.add_argument("--slots", type=int, default=0)
@@ -345,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.recording_name:
         rec.send_recording_name(args.recording_name)
     os.write(args.ret_fd, bytes([tp.READY]))
-    writer = Writer(rec, args.timeline, slots, args.ret_fd, args.path, max(1, args.every))
+    writer = Writer(rec, args.timeline, slots, args.ret_fd, args.path)
     try:
         with os.fdopen(args.cmd_fd, "rb", buffering=1 << 20) as stream:
             for kind, payload in read_messages(stream):

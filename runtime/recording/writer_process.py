@@ -36,7 +36,7 @@ class WriterProcess:
 
 def start_writer(path: Path, *, application_id: str, recording_name: str, timeline: str,
                  shared: tp.SlotFile | None, start_timeout_s: float,
-                 every: int = 1, optimize: bool = True) -> WriterProcess:
+                 optimize: bool = True) -> WriterProcess:
     """The writer, started and ready (it has opened `path`); RecorderError if it is not."""
     cmd_r, cmd_w = os.pipe()
     ret_r, ret_w = os.pipe()
@@ -44,7 +44,7 @@ def start_writer(path: Path, *, application_id: str, recording_name: str, timeli
     argv = [sys.executable, "-m", "runtime.recording.writer", "--path", str(path),
             "--cmd-fd", str(cmd_r), "--ret-fd", str(ret_w),
             "--application-id", application_id, "--timeline", timeline,
-            "--recording-name", recording_name, "--every", str(every)]
+            "--recording-name", recording_name]
     if not optimize:
         argv.append("--no-optimize")
     if shared:

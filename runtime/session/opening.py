@@ -170,8 +170,7 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
                                      realtime=session.loop.realtime,
                                      sim_config_file=str(opts.sim_config or ""),
                                      record_every=opts.record_every)
-            recorder = SessionRecorder(rec, session, truth_every=1 if not session.loop.realtime
-                                       else max(1, round(opts.rate_hz / 100)), context=context)
+            recorder = SessionRecorder(rec, session, context=context)
             recorder.attach_to(session)
             session.recording = recorder
             stack.callback(recorder.close)

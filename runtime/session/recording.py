@@ -106,6 +106,17 @@ class _Recorded:
                 self.blocks.append(rec.scalars(paths.entity(m.name, "joints"), names,
                                                source=self.units))
 
+    def extremes(self) -> None:
+        """A tick not recorded: only what its row's MAX/MIN columns fold (batches.REDUCE)."""
+        m = self.m
+        if m.stepped:
+            out = m.control.out
+            self.est[1:] = (out.iterations[0], out.converged[0])
+            self.qp[:] = (max(abs(x) for x in out.tau_unmet.tolist()), out.qp_ok[0])
+        elif not self.blank:
+            self.est[1:] = NAN
+            self.qp[:] = NAN
+
     def retire(self) -> None:
         for b in self.blocks:
             b.retire()
@@ -114,10 +125,9 @@ class _Recorded:
 class SessionRecorder:
     """Records a session into one `.rrd`; add it with `attach_to(session)`."""
 
-    def __init__(self, rec: Recorder, session: Session, *, truth_every: int = 1,
+    def __init__(self, rec: Recorder, session: Session, *,
                  context: Mapping[str, Any] | None = None) -> None:
         self.rec, self.s = rec, session
-        self.truth_every = max(1, truth_every)  # ticks between truth reads (simulation only)
         self.context = dict(context or {})
         unit = session.robot.unit
         self.motor_names = tuple(m.name for m in unit.motors)
@@ -133,8 +143,9 @@ class SessionRecorder:
         self._seen: dict[str, dict] = {}
         self._loaded: dict[str, Any] = {}  # every module loaded in the session, for hashes
         self._attached: tuple = (None, None)
-        self._draw_every = max(1, math.ceil(session.loop.rate_hz / DRAW_HZ))
+        self._draw_every = max(1, math.ceil(session.loop.rate_hz / rec.every / DRAW_HZ))  # rows
         self._ticks = 0
+        self._rows = 0
         self._lockstep = not session.loop.realtime
         self._truth: Any = None  # lock-step: the truth read last tick, of this tick's instant
 
@@ -201,29 +212,39 @@ class SessionRecorder:
         robot = s.robot
         if (robot.arm, robot.ee) != self._attached:
             self._sync_modules(t_s)
-        self._motors[0] = [c.torque_nm for c in robot.commands]
-        fb = [(f.torque_nm, f.position_rad, f.velocity_rad_s, f.temperature_c)
-              for f in result.feedback]
-        self._fb[:] = fb
-        world = s.world
-        truth = None
-        if world is not None and self._ticks % self.truth_every == 0:
-            truth = world.truth()
-            if self._lockstep:  # the plant moved on inside this exchange: the truth read now
-                truth, self._truth = self._truth, truth  # is the next tick's; pair the last
-        elif self._lockstep:
-            self._truth = None
-        draw = self._ticks % self._draw_every == 0
-        for r in self.modules.values():
-            self._module(r, fb, truth)
-            if draw:
-                self._draw(r, t_s)
+        rec = self.rec
         lp = s.loop
         self._loop[0] = lp.last_tick_us
         self._loop[1] = lp.last_period_us
         self._loop[2] = self._ticks
-        self.rec.end_tick(t_s)
         self._ticks += 1
+        world = s.world
+        if not rec.records_next:  # a tick folded into the next row: only its extremes count
+            for r in self.modules.values():
+                r.extremes()
+            rec.end_tick(t_s)
+            if self._lockstep and world is not None and rec.records_next:
+                self._truth = world.truth()  # of the next tick's instant (see below)
+            return
+        self._motors[0] = [c.torque_nm for c in robot.commands]
+        self._fb[:] = [(f.torque_nm, f.position_rad, f.velocity_rad_s, f.temperature_c)
+                       for f in result.feedback]
+        truth = None
+        if world is not None:
+            if not self._lockstep:
+                truth = world.truth()  # the reader thread's latest
+            elif self._truth is not None:  # the plant moved on inside last tick's exchange:
+                truth, self._truth = self._truth, None  # the truth read then is this instant
+        fb = self._fb.tolist()
+        draw = self._rows % self._draw_every == 0
+        self._rows += 1
+        for r in self.modules.values():
+            self._module(r, fb, truth)
+            if draw:
+                self._draw(r, t_s)
+        rec.end_tick(t_s)
+        if self._lockstep and world is not None and rec.records_next:
+            self._truth = world.truth()  # every tick is recorded: read each tick
 
     def _module(self, r: _Recorded, fb: list, truth: Any) -> None:
         """Plain floats for a module's few wires: cheaper than numpy's per-call cost."""
