@@ -162,6 +162,20 @@ class SimClientBus(can.BusABC):
         self._rx.extend(w.unpack_frames(self._rx_buf, n))
         return True
 
+    def _drain(self) -> None:
+        """Take in every message already here, one system call each (and one to find none)."""
+        sock, buf, rx = self._bus, self._rx_buf, self._rx
+        while True:
+            try:
+                n = sock.recv_into(buf, 0, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return
+            except OSError as e:
+                raise self._gone(str(e)) from None
+            if n == 0:
+                raise self._gone("end of file")
+            rx.extend(w.unpack_frames(buf, n))
+
     def _message(self, frame: tuple[float, int, bytes]) -> can.Message:
         return can.Message(timestamp=time.time(), arbitration_id=frame[1], data=frame[2],
                            is_extended_id=True, channel=self.channel_name, check=False)
@@ -190,8 +204,7 @@ class SimClientBus(can.BusABC):
         deadline = None if timeout is None else clock() + timeout
         while True:
             now = clock()
-            while self._read(0.0):  # take in whatever has come
-                pass
+            self._drain()  # take in whatever has come
             while rx and rx[0][0] <= now:
                 msg = self._message(rx.popleft())
                 if self._matches_filters(msg):

@@ -49,6 +49,7 @@ from runtime.motors.bus_time import BITRATE, frame_bits
 ACCEPT_TIMEOUT_S = 60.0
 HOST_GONE_WAIT_S = 3.0  # how long the motors get to time out alone after the host died
 WARN_EVERY_S = 10.0  # the plant's lag behind the wall clock: said at most this often
+STALL_TICKS = 2  # the clock held up longer than this: the host will miss replies
 PRIORITY_FIFO = 10  # real time: SCHED_FIFO, above every ordinary process (root or CAP_SYS_NICE)
 PRIORITY_NICE = -10  # else: ahead of ordinary processes by niceness
 GIL_SWITCH_S = 2e-4  # the bus thread waits at most this for the clock thread's Python
@@ -238,14 +239,23 @@ class SimServer:
             self._send_outbox()
 
     def _pace(self) -> None:
-        """The real-time clock: one `tick_s` advance per `tick_s` of wall-clock time."""
+        """The real-time clock: one `tick_s` advance per `tick_s` of wall-clock time.
+
+        A clock held up by this machine for more than `STALL_TICKS` ticks (another process,
+        the hypervisor) is a stall the robot's motors never have: replies then miss the
+        host's deadline. Said at most every `WARN_EVERY_S`, so that a missing-reply FREE on a
+        busy machine is read as the machine's, not the robot's."""
         tick_s = self.unit.tick_s
         next_s = time.monotonic() + tick_s
         dropped_s, said_s = 0.0, -math.inf
+        stalls, worst_s = 0, 0.0
         while not self._stop.is_set():
             delay = next_s - time.monotonic()
             if delay > 0.0 and self._stop.wait(delay):
                 break
+            late_s = time.monotonic() - next_s
+            if late_s > STALL_TICKS * tick_s:
+                stalls, worst_s = stalls + 1, max(worst_s, late_s)
             self.unit.advance(tick_s)
             self._send_outbox()
             next_s += tick_s
@@ -253,12 +263,15 @@ class SimServer:
             behind = now - next_s
             if behind > 0.1:
                 dropped_s += behind
-                if now - said_s > WARN_EVERY_S:  # one line, then one every WARN_EVERY_S
-                    said_s = now
-                    say(f"the plant runs slower than the wall clock (a loaded machine?): "
-                        f"{dropped_s:.1f} s of wall-clock time dropped so far; simulated time "
-                        "lags")
                 next_s = now + tick_s
+            if (stalls or dropped_s) and now - said_s > WARN_EVERY_S:
+                said_s = now
+                say(f"this machine held the simulated motor-unit up {stalls} times for more "
+                    f"than {STALL_TICKS} ticks (worst {worst_s * 1e3:.1f} ms; {dropped_s:.1f} s "
+                    "of simulated time dropped so far): replies then come late, so a missing-reply "
+                    "FREE now is the machine's, not the robot's (a loaded machine? --bus sim "
+                    "runs lock-step)")
+                stalls, worst_s = 0, 0.0
 
     def _serve_hands(self, sock: socket.socket) -> None:
         while True:
