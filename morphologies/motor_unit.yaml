@@ -23,6 +23,7 @@ rotor_inertia_kg_m2: 1.0e-3
 # (overtension_*, max_residual_m, estimator_ticks, limit_margin, saturation_*) for itself.
 safety:
   missing_reply_ticks: 3      # a motor silent this many ticks in a row: its modules FREE
+  bus_silence_s: 0.02         # every motor silent together (the bus or this computer): FREE after this
   max_temperature_c: 90.0     # a motor hotter than this (the RS00 cuts out later): FREE
   overtension_margin_n: 30.0  # measured tension (τ − J·dω/dt)/r above f_max by this much ...
   overtension_ticks: 3        # ... this many ticks in a row: that module FREE

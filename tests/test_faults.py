@@ -57,3 +57,45 @@ def test_every_module_is_freed_when_its_motor_falls_silent(module, pair, tmp_pat
     _survived(o)
     assert o.ticks_to_free == 3  # missing_reply_ticks: the third silent tick frees it
     assert module in o.answered[0]
+
+
+def test_every_motor_silent_together_frees_only_after_bus_silence_s(pair):
+    """A stall of the whole bus (a USB adapter's latency spike, a descheduled host, the
+    simulator held up on a busy machine) is not one motor's fault: every motor silent for
+    less than `bus_silence_s` frees nothing; silent longer, every module goes FREE then, in
+    exactly that many ticks. One motor silent alone still frees at `missing_reply_ticks`
+    (the tests above)."""
+    import math
+
+    from dwd_lab.fault_suite import fault_sim_config, ready
+    from runtime.robot.states import State
+    from runtime.session.opening import RunOptions, open_session
+
+    arm, ee = pair
+    opts = RunOptions(bus="sim", generated=GENERATED, sim_config=fault_sim_config())
+    with open_session(opts, []) as s:
+        ready(s, arm)
+        ready(s, ee)
+        period, safety = s.loop.period_s, s.loop.safety
+        limit = math.ceil(s.robot.unit.safety.bus_silence_s / period - 1e-9)
+        assert limit > s.robot.unit.safety.missing_reply_ticks
+        faults = [m.faults for m in s.bus.unit.motors.values()]
+
+        def silent(on: bool) -> None:
+            for f in faults:
+                f.stop_replying = on
+
+        answers0 = len(safety.answers)
+        silent(True)
+        s.advance((limit - 2) * period)
+        silent(False)
+        s.advance(0.2)
+        modules = [s.robot.get(arm), s.robot.get(ee)]
+        assert [m.state for m in modules] == [State.CONTROL] * 2
+        assert len(safety.answers) == answers0
+        silent(True)
+        s.advance((limit + 3) * period)
+        assert [m.state for m in modules] == [State.FREE] * 2
+        freed = list(safety.answers)[answers0:]
+        assert {a.kind for a in freed} == {"missing_reply"}
+        assert {a.ticks_to_free for a in freed} == {limit}

@@ -28,6 +28,11 @@ class SafetySettings:
 
     #: a motor with no reply at all for this many ticks in a row: its modules FREE
     missing_reply_ticks: int = 3
+    #: every motor silent in the same ticks is the bus or this computer (a USB adapter's
+    #: latency spike, a descheduled host), not one motor: FREE once that lasts this long
+    #: (never sooner than `missing_reply_ticks`). A bus that is really down (bus-off, an
+    #: unplugged cable: no ACK) shows as a bus error at once.
+    bus_silence_s: float = 0.02
     #: a motor reporting more than this: its modules FREE (below the RS00's own cut-out)
     max_temperature_c: float = 90.0
     #: measured wire tension (τ − J·dω/dt)/r above the module's f_max by this much ...
@@ -50,6 +55,7 @@ class SafetySettings:
 #: (minimum, maximum, integer) per key: what the YAML and a manifest may say
 LIMITS: dict[str, tuple[float, float, bool]] = {
     "missing_reply_ticks": (1, 50, True),
+    "bus_silence_s": (0.0, 0.5, False),
     "max_temperature_c": (30.0, 145.0, False),
     "overtension_margin_n": (0.0, 500.0, False),
     "overtension_ticks": (1, 50, True),

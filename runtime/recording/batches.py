@@ -118,10 +118,16 @@ class Extremes:
     def records_next(self) -> bool:
         return self.phase == self.every - 1
 
-    def take(self, row: np.ndarray, version: int, schema: Callable[[], Any]) -> bool:
+    @property
+    def open_group(self) -> bool:
+        """Ticks folded that no row holds yet (the stream ends mid-group: `Recorder.close`)."""
+        return self.phase > 0
+
+    def take(self, row: np.ndarray, version: int, schema: Callable[[], Any],
+             last: bool = False) -> bool:
         """Fold this tick's complete `row` in; True on the tick that is recorded (its row then
-        holds the group's extremes). `version`/`schema`: the column layout (a new one starts
-        the fold afresh)."""
+        holds the group's extremes; `last`: the stream ends, so this one is). `version`/
+        `schema`: the column layout (a new one starts the fold afresh)."""
         if self.every == 1:
             return True
         if version != self._version:
@@ -132,7 +138,7 @@ class Extremes:
             self._max = np.full(len(self._max_cols), np.nan)
             self._min = np.full(len(self._min_cols), np.nan)
         mx, mn = self._max_cols, self._min_cols
-        if self.phase < self.every - 1:
+        if self.phase < self.every - 1 and not last:
             self.phase += 1
             np.fmax(self._max, row[mx], out=self._max)
             np.fmin(self._min, row[mn], out=self._min)

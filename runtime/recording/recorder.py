@@ -1,20 +1,18 @@
 """The control thread's side of a recording: preallocated rows in, blocks out, never a wait.
 
-A `Recorder` owns one `.rrd` through a writer process of its own
-(`python -m runtime.recording.writer`: a fresh interpreter, so it imports
-rerun and nothing the control process happens to have loaded). Per tick the
-loop fills `ScalarBlock.row`s and calls `end_tick(t_s)`, which copies the
-current row into a block slot shared with the writer (one numpy copy). About
-every `block_s` of wall time, or when the slot is full, the slot is handed to
-the writer with a 13-byte message; the writer copies the rows out and gives
-the slot back, and writes each second of the timeline as one column per entity.
+A `Recorder` owns one `.rrd` through a writer process of its own (a fresh interpreter:
+`python -m runtime.recording.writer`). Per tick the loop fills `ScalarBlock.row`s and
+calls `end_tick(t_s)`; one tick in `every` (the last of its group, with the group's
+extremes) is copied into a block slot shared with the writer. About every `block_s` of
+wall time, or when the slot is full, the slot goes to the writer with a 13-byte message;
+it copies the rows out, gives the slot back and writes each second of the timeline as one
+column per entity.
 
 If the writer falls behind and no slot is free, ticks are dropped, counted and
-reported in one warning when it catches up (what was handed over is kept). If
-the writer dies, the loop goes on: one warning, and the file keeps everything
-up to the last block it wrote. `close()` hands over the rest and waits for the
-writer to finish the file; it also runs on leaving `with`, at interpreter
-exit and on SIGTERM (see `lifecycle`).
+reported in one warning when it catches up (what was handed over is kept). If the
+writer dies, the loop goes on: one warning, and the file keeps everything up to the
+last block it wrote. `close()` hands over the rest and waits for the writer to finish
+the file; it also runs on leaving `with`, at interpreter exit and on SIGTERM.
 """
 
 from __future__ import annotations
@@ -69,6 +67,7 @@ class Recorder(ItemsMixin):
         self._table = ColumnTable(columns)
         self._pulls: list[tuple[np.ndarray, np.ndarray]] = []  # (block row, source) per tick
         self._extremes = Extremes(every)
+        self._last_t_s = 0.0
         self._items: deque[tuple] = deque()
         self._strips_sent: dict[str, object] = {}
         self._sent_version = -1
@@ -79,8 +78,6 @@ class Recorder(ItemsMixin):
         self._flushed = 0  # FLUSHED answers received
         self._acquire()
         lifecycle.register(self)
-
-    # ------------------------------------------------------------------ opening
 
     @classmethod
     def open(cls, path: str | Path, *, application_id: str = "dwd",
@@ -126,8 +123,6 @@ class Recorder(ItemsMixin):
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # ------------------------------------------------------------------ what the loop records
-
     def scalars(self, prefix: str, names: Sequence[str],
                 source: np.ndarray | None = None) -> ScalarBlock:
         """Columns `{prefix}/{name}` recorded every tick from now on (call between ticks).
@@ -138,6 +133,7 @@ class Recorder(ItemsMixin):
         """
         if source is not None:
             source = flat_view(source, len(names), prefix)
+        self._end_group()
         self._flush_block()
         start, paths = self._table.allocate(prefix, names)
         block = ScalarBlock(paths, start, self._table.current[start : start + len(paths)],
@@ -150,6 +146,7 @@ class Recorder(ItemsMixin):
     def _retire(self, block: ScalarBlock) -> None:
         if not self._table.owns(block.start, block.paths):
             raise ValueError(f"{block!r} was retired already")
+        self._end_group()
         self._flush_block()
         self._table.release(block.start)
         self._pulls = [(row, src) for row, src in self._pulls if row is not block.row]
@@ -163,13 +160,15 @@ class Recorder(ItemsMixin):
         """Whether the next `end_tick` writes a row; on the others only MAX/MIN columns count."""
         return self._extremes.records_next
 
-    def end_tick(self, t_s: float) -> None:
+    def end_tick(self, t_s: float, *, _last: bool = False) -> None:
         """This tick's rows are complete; `t_s` is its time on the timeline (seconds)."""
-        self.stats.ticks += 1
-        for row, src in self._pulls:
-            row[...] = src
+        if not _last:
+            self.stats.ticks += 1
+            self._last_t_s = t_s
+            for row, src in self._pulls:
+                row[...] = src
         table = self._table
-        if not self._extremes.take(table.current, table.version, table.schema):
+        if not self._extremes.take(table.current, table.version, table.schema, _last):
             return
         n = self._n
         if n < 0:
@@ -183,6 +182,10 @@ class Recorder(ItemsMixin):
         if n == self._rows or time.perf_counter() >= self._due:
             self._hand_off()
 
+    def _end_group(self) -> None:  # folded ticks no row holds yet: theirs now (columns change)
+        if self._extremes.open_group and not self._dead and not self._closed:
+            self.end_tick(self._last_t_s, _last=True)
+
     def layout(self, modules: Sequence[Mapping[str, Any]], motors: Sequence[str]) -> None:
         """The default blueprint from the attached modules and the motors (send again on change)."""
         built = RecordingLayout.build(modules, motors)
@@ -191,8 +194,6 @@ class Recorder(ItemsMixin):
         if not self._outbox.put(tp.pickled(tp.Kind.LAYOUT, built)):
             log.warning("recorder: layout not sent (the writer is behind)")
 
-    # ------------------------------------------------------------------ closing
-
     def close(self, timeout_s: float = 60.0) -> None:
         """Hand over everything, let the writer finish the file, wait for it (safe twice)."""
         if self._closing:
@@ -200,6 +201,7 @@ class Recorder(ItemsMixin):
         self._closing = True
         lifecycle.unregister(self)
         try:
+            self._end_group()
             if not self._dead:  # the rest as a last block
                 self._send_items()
                 if self._n > 0 and self._width > 0:
@@ -261,8 +263,6 @@ class Recorder(ItemsMixin):
     @property
     def writer_pid(self) -> int:
         return self._proc.pid
-
-    # ------------------------------------------------------------------ blocks and slots
 
     def _usable(self) -> bool:
         return not (self._dead or self._closed)

@@ -4,7 +4,8 @@ Checked every tick, between the motors' feedback and the next commands, so a
 module freed here sends zero torque on the very next exchange. Thresholds are
 `SafetySettings` (motor_unit.yaml `safety:`, a module's own `safety:` over it):
 
-- a motor with no reply for `missing_reply_ticks` ticks in a row, reporting a
+- a motor with no reply for `missing_reply_ticks` ticks in a row (every motor
+  silent together: for `bus_silence_s`, the bus's or this computer's stall), reporting a
   fault (type-2 fault bits, a type-21 report), out of run mode (reset after its
   canTimeout, a brown-out, a latched fault) or hotter than `max_temperature_c`:
   every module using it;
@@ -148,11 +149,14 @@ class SafetyMonitor:
         self._bus(t_s, result)
         s, robot, tick = self.settings, self.robot, self.tick
         bad: dict[int, tuple[str, str, int]] = {}  # motor index -> (kind, why, first tick)
+        silent_ticks = s.missing_reply_ticks
+        if not any(fb.fresh for fb in result.feedback):  # the whole bus quiet, not one motor
+            silent_ticks = max(silent_ticks, math.ceil(s.bus_silence_s / robot.period_s - 1e-9))
         for i, fb in enumerate(result.feedback):
             if not fb.fresh:
                 # age counts ticks with no reply at all: a late reply (after a lost one, until
                 # the driver's ledger resynchronises) still shows the motor alive, a tick old
-                if fb.age_ticks >= s.missing_reply_ticks:
+                if fb.age_ticks >= silent_ticks:
                     bad[i] = ("missing_reply", f"no reply for {fb.age_ticks} ticks",
                               tick - fb.age_ticks + 1)
             elif fb.faults:  # the motor's own cut-out (it reports in the same reply)
