@@ -320,7 +320,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(format="dwd recorder (writer): %(message)s", level=logging.WARNING)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _stop)
-    os.nice(10)  # the control loop wins the CPU; this one only has to keep up on average
+    # ordinary priority: the loop's thread runs SCHED_FIFO where it may (runtime/session/
+    # priority.py) and wins the CPU anyway; niced, this process starved on a busy machine
+    # (at load 11 on two cores it fell 990 of 3851 ticks behind) and dropped rows
     slots = (tp.SlotFile(args.shm_fd, args.slots, args.rows, args.columns)
              if args.shm_fd is not None else None)
     # the writer flushes once per window of the timeline: rerun's batcher is not to cut the
