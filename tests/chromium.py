@@ -22,7 +22,15 @@ from typing import Any
 from websockets.sync.client import connect
 
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync")
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         # WebGL on SwiftShader, asked for (the silent fallback is deprecated)
+         "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
+         # a hidden or occluded page is not to be throttled: nobody looks at a headless one
+         "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
+         "--disable-backgrounding-occluded-windows",
+         # the viewer's 49 MB of wasm compiled up front, not function by function on the page's
+         # one thread the first time each runs (stalls of tens of seconds on a busy machine)
+         "--js-flags=--no-wasm-lazy-compilation")
 
 
 class Chromium:
@@ -44,8 +52,8 @@ class Chromium:
         self._stack = contextlib.ExitStack()
         self._ws = self._stack.enter_context(connect(page["webSocketDebuggerUrl"], max_size=None))
         self._ids = itertools.count(1)
-        self.call("Page.enable")
-        self.call("Runtime.enable")
+        # no Page/Runtime events: the viewer logs thousands of debug lines to the console,
+        # each of which would be sent here and dropped
         self.call("Emulation.setDeviceMetricsOverride", width=width, height=height,
                   deviceScaleFactor=1, mobile=False)
 

@@ -154,3 +154,12 @@ def test_the_blueprint_has_a_tab_for_every_module_attached(recorded):
     assert f"/{arm}/joints/{masters[arm][0]}" in origins
     assert any(o.startswith(f"/{ee}/") for o in origins)  # kept after its detach
     assert {"/log", "/world", "/phases"} <= origins
+
+
+def test_the_file_holds_the_first_and_the_last_blueprint_only(recorded):
+    """Each blueprint is a store the viewer loads whole: one as modules come made half a demo's
+    file; the first (a file cut short still opens on it) and the session's last are kept."""
+    from rerun.chunk import RrdReader
+
+    path, *_ = recorded
+    assert 1 <= len(list(RrdReader(path).blueprints())) <= 2

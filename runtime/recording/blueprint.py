@@ -100,5 +100,7 @@ def blueprint(layout: RecordingLayout, timeline: str, documents: tuple[str, ...]
     bottom = rrb.Horizontal(rrb.TextLogView(origin=paths.LOG, name="log"), timelines(layout),
                             column_shares=[3, 2])
     root = rrb.Vertical(rrb.Tabs(*tabs, name="modules"), bottom, row_shares=[3, 1.3])
-    return rrb.Blueprint(root, rrb.TimePanel(timeline=timeline),
+    # the side panels and the time panel's stream tree folded away: the room goes to the views
+    return rrb.Blueprint(root, rrb.TimePanel(timeline=timeline, state="collapsed"),
+                         rrb.BlueprintPanel(state="collapsed"),
                          rrb.SelectionPanel(state="collapsed"))

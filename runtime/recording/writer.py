@@ -91,6 +91,7 @@ class Writer:
         self._drawn: dict[str, list] = {}
         self._documents: list[str] = []
         self._last_layout: RecordingLayout | None = None
+        self._sent_blueprint: tuple | None = None  # (layout, documents) of the one sent last
         self._states: set[str] = set()
 
     def handle(self, kind: int, payload: bytes) -> None:
@@ -249,10 +250,28 @@ class Writer:
                 strips=[points[list(idx)] for _, idx in drawn]))
 
     def _layout(self, layout: RecordingLayout) -> None:
+        """The first layout's blueprint at once (a file cut short still opens on one); later
+        ones wait for `finish_blueprint`: every blueprint is a store of its own that the
+        viewer loads whole, and nine of them made up half the demo's file."""
         self._last_layout = layout
-        self.rec.log(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self.rec.send_blueprint(blueprint(layout, self.timeline, tuple(self._documents)),
+        if self._sent_blueprint is None and layout.modules:
+            self._send_blueprint()
+
+    def _send_blueprint(self) -> None:
+        assert self._last_layout is not None
+        if self._sent_blueprint is None:
+            self.rec.log(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self._sent_blueprint = (self._last_layout, tuple(self._documents))
+        self.rec.send_blueprint(blueprint(self._last_layout, self.timeline,
+                                          tuple(self._documents)),
                                 make_active=True, make_default=True)
+
+    def finish_blueprint(self) -> None:
+        """The session's last layout (every module attached in it) and its documents, sent
+        when the file is finished if it is not the one sent first."""
+        if self._last_layout is not None and \
+                self._sent_blueprint != (self._last_layout, tuple(self._documents)):
+            self._send_blueprint()
 
 
 def rerun_exe() -> str | None:
@@ -356,6 +375,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # let the file be finished
         try:
             writer.write_held()
+            writer.finish_blueprint()
             rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except RuntimeError as e:
             writer._give_up(str(e))
