@@ -52,8 +52,9 @@ class Chromium:
         self._stack = contextlib.ExitStack()
         self._ws = self._stack.enter_context(connect(page["webSocketDebuggerUrl"], max_size=None))
         self._ids = itertools.count(1)
-        # no Page/Runtime events: the viewer logs thousands of debug lines to the console,
-        # each of which would be sent here and dropped
+        self.call("Page.enable")
+        # no Runtime events: the viewer logs thousands of debug lines to the console, each of
+        # which would be sent here and dropped
         self.call("Emulation.setDeviceMetricsOverride", width=width, height=height,
                   deviceScaleFactor=1, mobile=False)
 
@@ -89,9 +90,11 @@ class Chromium:
             raise RuntimeError(details.get("exception", {}).get("description") or str(details))
         return r["result"].get("value")
 
+    def screenshot_png(self) -> bytes:
+        return base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"])
+
     def screenshot(self, path: Path) -> None:
-        shot = self.call("Page.captureScreenshot", format="png")
-        path.write_bytes(base64.b64decode(shot["data"]))
+        path.write_bytes(self.screenshot_png())
 
     def close(self) -> None:
         try:
