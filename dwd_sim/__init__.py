@@ -3,7 +3,7 @@
 - `firmware.SimMotor`: one motor's firmware, `handle(frame, now_s) -> [(delay_s, frame)]`,
   with fault hooks in `SimMotor.faults` (stop_replying, reply_delay_s,
   set_fault_bit, overheat, corrupt_next).
-- `can_interface.SimUnit`: the motors of one unit, one plant and the simulated
+- `sim_unit.SimUnit`: the motors of one unit, one plant and the simulated
   clock; `can_interface.SimBus`: a python-can interface around it in the caller's
   process (lock-step or real-time clock), registered as `dwd-sim-inproc`.
 - `server.SimServer` (`dwd sim serve`): the unit and its plant in their own process, on
@@ -25,8 +25,9 @@ per bus, `can.Bus(interface="dwd-sim-inproc", plant_factory=factory)`, by name
 (`plant="mujoco"`, with `sim_config=` and `generated=`), or per channel,
 `plant.register_plant("motor_unit", factory)` before opening an in-process bus.
 The default plant is `simple_load.SimpleLoad` (inertia, friction, a spring-like wire);
-`mujoco_plant.MujocoPlant` is the robot. The firmware decides each motor's law, its
-limits, temperature and faults; the plant evaluates the law at its own fixed rate
-(never once per host tick) and moves. `measure` holds the bench procedures that
-`python -m dwd_sim characterise` and the tests use; `truth` the ground truth.
+`mujoco_plant.MujocoPlant` is the robot (its motors' actuators and encoders:
+`rotors`). The firmware decides each motor's law, its limits, temperature and
+faults; the plant evaluates the law at its own fixed rate (never once per host
+tick) and moves. `measure` holds the bench procedures that `python -m dwd_sim
+characterise` and the tests use; `truth` the ground truth.
 """

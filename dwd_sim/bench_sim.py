@@ -35,9 +35,9 @@ import numpy as np
 
 from dwd_sim import as_built
 from dwd_sim.assembly import ModuleFiles
-from dwd_sim.can_interface import SimUnit
 from dwd_sim.mujoco_plant import MujocoPlant, plant_factory
 from dwd_sim.sim_config import SimConfig
+from dwd_sim.sim_unit import SimUnit
 from runtime.core.errors import StaleModuleError
 from runtime.motors import protocol as p
 from runtime.motors.config import MotorUnitConfig

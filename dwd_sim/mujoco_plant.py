@@ -1,7 +1,7 @@
 """The MuJoCo plant behind "dwd-sim": the motor-unit with whatever is attached, as physics.
 
 `MujocoPlant` implements `dwd_sim.plant.MotorPlant` (the firmware's hook):
-every motor runs the firmware's MIT law as its rotor actuator (evaluated by
+every motor runs the firmware's MIT law as its rotor actuator (`dwd_sim.rotors`, evaluated by
 MuJoCo every physics step); an engaged rotor winds its Wire Detach Unit
 pulley through a near-rigid feature with a little play; the wound length
 stretches an elastic, pull-only wire that pulls the module's joints through
@@ -29,9 +29,7 @@ controller sees only CAN frames.
 from __future__ import annotations
 
 import logging
-import math
 import time
-from collections import deque
 from pathlib import Path
 
 import mujoco
@@ -42,6 +40,7 @@ from dwd_sim.assembly import ARM, EE, Layout, ModuleFiles, compose
 from dwd_sim.couplings import Couplings
 from dwd_sim.plant import MitLaw, PlantFactory
 from dwd_sim.plant_faults import PlantFaults
+from dwd_sim.rotors import Rotors
 from dwd_sim.scene import place_objects
 from dwd_sim.sim_config import SimConfig, as_built_robot
 from dwd_sim.truth import Truth, TruthIndex
@@ -49,9 +48,6 @@ from dwd_sim.wire_paths import WirePaths
 from runtime.core.errors import ConfigError, RefusedCommand
 
 log = logging.getLogger(__name__)
-
-THERMAL_STEP_S = 0.01  # the winding's time constant is minutes: integrate it at 100 Hz
-SPEED_LINE_STEP = 0.01  # rad/s: below this change of speed the torque-speed cap stays put
 
 
 class MujocoPlant:
@@ -62,21 +58,13 @@ class MujocoPlant:
         cfg = as_built.effective(cfg)  # the robot as built: its latency and radius growth
         self.cfg, self.motor_unit, self.generated, self.rng = cfg, motor_unit, generated, rng
         self._order = order  # motor_ids index -> manifest motor index
-        n = len(order)
-        self._limit = cfg.motor.torque_limit_nm or float(motor_unit.params["torque_peak_nm"])
-        self._law = MitLaw.torques([0.0] * n)
-        self._temperature = np.full(n, cfg.motor.thermal.ambient_c)
-        self._heat_s = 0.0
+        self.rotors = Rotors(cfg, cfg.motor.torque_limit_nm
+                             or float(motor_unit.params["torque_peak_nm"]), order)
         self.couplings = Couplings(cfg, float(motor_unit.params["winding_radius_m"]), rng)
         self._free: dict[str, float] = {}  # path -> the wire's unstretched length of its tendon
-        counts = cfg.motor.encoder_counts_per_rev
-        self._resolution = None if counts is None else 2 * np.pi / counts
-        # physics steps from the latest sample the encoder reading may need back to
-        self._latency_steps = math.ceil(cfg.motor.feedback_latency_s / cfg.timestep_s - 1e-9)
         self._chunk_steps = round(cfg.update_period_s / cfg.timestep_s)
         self._period_step = 0  # physics steps into the current update period
         self._positions_at = -1.0  # simulated time of the positions last brought up to date
-        self._samples: deque = deque(maxlen=256)
         self._carry_s = 0.0
         self._wall0: float | None = None
         self._sim0 = 0.0
@@ -106,7 +94,7 @@ class MujocoPlant:
                          None if end_effector is None else ModuleFiles.read(generated,
                                                                              end_effector),
                          rotor_rad=rng.uniform(-spread, spread, len(motor_ids)))
-        plant._sample()
+        plant.rotors.sample()
         return plant
 
     @property
@@ -117,35 +105,11 @@ class MujocoPlant:
     # ------------------------------------------------------------------ MotorPlant
 
     def motor_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Encoder angle (quantised, `feedback_latency_s` old) and velocity of every motor.
-
-        The state `feedback_latency_s` ago is interpolated between the samples taken
-        at the physics steps around it. The velocity is the true one at that instant;
-        the firmware adds its measurement noise and the protocol its uint16 quantisation.
-        Plain floats inside: four motors, where numpy's per-call cost would dominate.
-        """
-        due = self.data.time - self.cfg.motor.feedback_latency_s + 1e-12
-        after = self._samples[-1]
-        before = after
-        for sample in reversed(self._samples):
-            if sample[0] <= due:
-                before = sample
-                break
-            after = sample
-        if after[0] > before[0]:
-            w = (due - before[0]) / (after[0] - before[0])
-            angle = [a + w * (b - a) for a, b in zip(before[1], after[1], strict=True)]
-            velocity = [a + w * (b - a) for a, b in zip(before[2], after[2], strict=True)]
-        else:
-            angle, velocity = before[1], before[2]
-        res = self._resolution
-        if res is not None:
-            angle = [round(a / res) * res for a in angle]
-        return np.array(angle), np.array(velocity)
+        """Encoder angle (quantised, `feedback_latency_s` old) and velocity of every motor."""
+        return self.rotors.state()
 
     def apply_law(self, law: MitLaw) -> None:
-        previous, self._law = self._law, law
-        self._write_law(previous)
+        self.rotors.apply(law)
 
     def apply_torques(self, torque_nm: np.ndarray) -> None:
         """Pure torques until the next command (a bench without firmware: tests, benchmarks)."""
@@ -163,7 +127,7 @@ class MujocoPlant:
         h, chunk = self.cfg.timestep_s, self._chunk_steps
         steps = int((dt_s + self._carry_s) / h + 1e-9)
         self._carry_s = dt_s + self._carry_s - steps * h
-        early = steps - min(self._latency_steps, steps)
+        early = steps - min(self.rotors.latency_steps, steps)
         done = 0
         while done < steps:
             if self._period_step == 0:
@@ -175,13 +139,13 @@ class MujocoPlant:
             done += n
             self._period_step += n
             if done == early and early < steps:
-                self._sample()
+                self.rotors.sample()
             if self._period_step == chunk:
                 self._period_step = 0
                 self.couplings.check(self.model, self.data, self.layout)
-                self._heat(chunk * h)
+                self.rotors.heat(chunk * h)
         if steps:
-            self._sample()
+            self.rotors.sample()
 
     # ------------------------------------------------------------------ composition
 
@@ -248,7 +212,7 @@ class MujocoPlant:
         """
         self._positions_now()
         temperature = np.full(len(self.layout.motors), self.cfg.motor.thermal.ambient_c)
-        temperature[self._order] = self._temperature
+        temperature[self._order] = self.rotors.temperature_c
         engaged = {name: f.engaged for name, f in self.couplings.features.items()}
         return self.truth_index.read(self.model, self.data, self.wire_tension_n(), engaged,
                                      temperature)
@@ -273,7 +237,7 @@ class MujocoPlant:
 
     def motor_temperature_c(self) -> np.ndarray:
         """Winding temperature from I²R heating (firmware may report it instead of its own)."""
-        return self._temperature.copy()
+        return self.rotors.temperature_c.copy()
 
     def realtime_lag_s(self) -> float:
         """Wall-clock time since the first advance minus simulated time (real-time mode)."""
@@ -292,9 +256,7 @@ class MujocoPlant:
         if old is not None:
             _copy_state(old, self.data, model, data)
         self.model, self.data, self.layout = model, data, layout
-        self._bind()
-        if rotor_rad is not None:
-            data.qpos[self._rotor_q] = rotor_rad
+        self.rotors.bind(model, data, layout.motors, rotor_rad)
         mujoco.mj_forward(model, data)
         self.paths = paths = WirePaths(self.cfg, model, layout)
         length = paths.tendon_length(data)
@@ -307,7 +269,7 @@ class MujocoPlant:
         self._free = free
         paths.set_free(model, np.array([free[paths.names[i]] for i in paths.wired]))
         self.couplings.sync(model, data, layout)
-        self._write_law()
+        self.rotors.write()
         if ee is not None and (self.cfg.replace_objects_on_attach or not self._placed):
             self.place_objects()
         self.truth_index = TruthIndex(model, layout, paths, self.motor_unit)
@@ -316,82 +278,14 @@ class MujocoPlant:
         mujoco.mj_forward(model, data)
         self._positions_at = -1.0
 
-    def _bind(self) -> None:
-        m, d, lay = self.model, self.data, self.layout
-        names = [lay.motors[i] for i in self._order]
-        self._rotor_q = np.array([m.jnt_qposadr[m.joint(f"rotor_{n}").id] for n in names])
-        self._rotor_v = np.array([m.jnt_dofadr[m.joint(f"rotor_{n}").id] for n in names])
-        self._motor_act = np.array([m.actuator(f"motor_{n}").id for n in names])
-        self._motor_act_list = self._motor_act.tolist()
-        self._hot = list(zip(self._rotor_v.tolist(), self._motor_act_list, strict=True))
-        self._qvel, self._forcerange = d.qvel, m.actuator_forcerange
-        self._speed_at = [0.0] * len(names)
-
-    def _write_law(self, previous: MitLaw | None = None) -> None:
-        """The firmware's law into the rotor actuators: ctrl = t0, bias = −kp·θ − kd·ω.
-
-        Only what changed since `previous` is written (a host tick usually changes t0 only).
-        """
-        law, ctrl, bias = self._law, self.data.ctrl, self.model.actuator_biasprm
-        acts = self._motor_act_list
-        if previous is None or law.t0_nm != previous.t0_nm:
-            for a, t0 in zip(acts, law.t0_nm, strict=True):
-                ctrl[a] = t0
-        if previous is None or (law.kp_nm_rad, law.kd_nm_s_rad) != (previous.kp_nm_rad,
-                                                                    previous.kd_nm_s_rad):
-            for a, kp, kd in zip(acts, law.kp_nm_rad, law.kd_nm_s_rad, strict=True):
-                bias[a, 1], bias[a, 2] = -kp, -kd
-        if previous is None or (law.limit_nm, law.peak_nm, law.no_load_rad_s) != (
-                previous.limit_nm, previous.peak_nm, previous.no_load_rad_s):
-            self._limits = [(min(lim, self._limit), peak, no_load) for lim, peak, no_load in
-                            zip(law.limit_nm, law.peak_nm, law.no_load_rad_s, strict=True)]
-            self._speed_line()
-
-    def _speed_line(self, force: bool = True) -> None:
-        """The law's limit, and along the motion the torque-speed line, as the actuator's range.
-
-        Rewritten only where the speed moved by more than SPEED_LINE_STEP (the cap then
-        moves by under 0.005 N m), unless `force`d (a new limit).
-        """
-        qvel, forcerange, last = self._qvel, self._forcerange, self._speed_at
-        for k, ((v_adr, act), (limit, peak, no_load)) in enumerate(zip(
-                self._hot, self._limits, strict=True)):
-            v = qvel[v_adr]
-            if not force and abs(v - last[k]) < SPEED_LINE_STEP:
-                continue
-            last[k] = v
-            capped = min(limit, peak * max(0.0, 1.0 - abs(v) / no_load))
-            forcerange[act, 0] = -capped if v < 0.0 else -limit
-            forcerange[act, 1] = capped if v > 0.0 else limit
-
     def _refresh(self) -> None:
         """Every update period: the torque-speed line, the wires' stiffness and WDU friction."""
         m, d = self.model, self.data
-        self._speed_line(force=False)
+        self.rotors.speed_line(force=False)
         self.couplings.relinearise(m, d)
         self.paths.refresh_stiffness(d)
         self.paths.refresh_friction(m, d, self.couplings, self.layout, self.paths.tension_list(
             d, self.couplings.engaged("engage_ee")))
-
-    def _heat(self, dt_s: float) -> None:
-        """First-order winding temperature, every THERMAL_STEP_S on the torque then.
-
-        The winding's time constant is minutes: sampling I² at 100 Hz is plenty.
-        """
-        self._heat_s += dt_s
-        if self._heat_s < THERMAL_STEP_S:
-            return
-        th = self.cfg.motor.thermal
-        current_sq = (self.data.actuator_force[self._motor_act] / th.torque_constant_nm_a) ** 2
-        target = th.ambient_c + current_sq * th.winding_resistance_ohm * th.thermal_resistance_k_w
-        self._temperature += (target - self._temperature) * min(
-            1.0, self._heat_s / th.time_constant_s)
-        self._heat_s = 0.0
-
-    def _sample(self) -> None:
-        d = self.data
-        self._samples.append((d.time, d.qpos[self._rotor_q].tolist(),
-                              d.qvel[self._rotor_v].tolist()))
 
 
 def _copy_state(m0: mujoco.MjModel, d0: mujoco.MjData, m1: mujoco.MjModel,

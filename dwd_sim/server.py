@@ -40,7 +40,7 @@ from collections import deque
 from typing import Any
 
 from dwd_sim import sim_wire as w
-from dwd_sim.can_interface import CLOCKS, SimUnit, plant_factory_named
+from dwd_sim.sim_unit import CLOCKS, SimUnit, plant_factory_named
 from dwd_sim.world import SimWorld
 from runtime.motors import protocol as p
 from runtime.motors.bus_time import BITRATE, frame_bits

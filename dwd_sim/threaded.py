@@ -25,8 +25,8 @@ from collections.abc import Iterable
 
 import can
 
-from dwd_sim.can_interface import CLOCKS, SimUnit
 from dwd_sim.plant import PlantFactory
+from dwd_sim.sim_unit import CLOCKS, SimUnit
 from runtime.motors import protocol as p
 
 log = logging.getLogger(__name__)

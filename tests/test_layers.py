@@ -195,19 +195,8 @@ def test_the_cycle_finder_finds_a_cycle():
     assert _cycles({"a": {"b"}, "b": set()}) == []
 
 
-
-#: over 400 lines on this branch, each being rewritten on another branch in flight (issue 22
-#: leaves their split to it: splitting here would turn its edits into conflicts). The test
-#: fails as soon as one of them is under the limit, so the list can only shrink.
-IN_FLIGHT = {"dwd_sim/can_interface.py": "SimBus through python-can's _recv_internal",
-             "dwd_sim/mujoco_plant.py": "the simulated assembly branch"}
-
-
 def test_no_module_is_over_400_lines():
     lines = {str(p.relative_to(ROOT)): len(p.read_text().splitlines())
              for p in module_files().values()}
-    long = sorted(f"{path}: {n} lines" for path, n in lines.items()
-                  if n > 400 and path not in IN_FLIGHT)
+    long = sorted(f"{path}: {n} lines" for path, n in lines.items() if n > 400)
     assert long == [], "split these into modules with one job each"
-    done = sorted(path for path in IN_FLIGHT if lines.get(path, 0) <= 400)
-    assert done == [], "under 400 lines now: take them off IN_FLIGHT"

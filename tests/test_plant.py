@@ -91,7 +91,7 @@ def test_same_seed_same_run_and_another_seed_differs(generated, cfg):
 
 def test_lock_step_bus_is_deterministic_for_a_seed(generated, cfg):
     """Through dwd-sim's unit: the same seed and frames give the same replies, bit for bit."""
-    from dwd_sim.can_interface import SimUnit
+    from dwd_sim.sim_unit import SimUnit
     from runtime.motors import protocol as p
     from runtime.motors.ranges import ranges_for
 
@@ -207,7 +207,7 @@ def test_encoder_is_quantised_and_late(generated, cfg):
     for _ in range(20):
         plant.apply_torques(np.full(4, 1.0))
         plant.advance(TICK)
-        states.append(plant.data.qpos[plant._rotor_q].copy())
+        states.append(plant.data.qpos[plant.rotors.qpos_adr].copy())
     angle, _ = plant.motor_state()
     step = 2 * math.pi / cfg.motor.encoder_counts_per_rev
     np.testing.assert_allclose(angle / step, np.round(angle / step), atol=1e-6)

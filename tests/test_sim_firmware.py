@@ -9,9 +9,10 @@ import can
 import numpy as np
 import pytest
 
-from dwd_sim.can_interface import SimBus, SimUnit
+from dwd_sim.can_interface import SimBus
 from dwd_sim.firmware import OVERTEMPERATURE_C, Corruption, SimMotor
 from dwd_sim.plant import MitLaw, register_plant
+from dwd_sim.sim_unit import SimUnit
 from dwd_sim.simple_load import SimpleLoadParams
 from runtime.motors import protocol as p
 from runtime.motors.ranges import PARAMS_BY_NAME, ranges_for

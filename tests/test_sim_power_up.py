@@ -8,8 +8,9 @@ import can
 import numpy as np
 import pytest
 
-from dwd_sim.can_interface import SimBus, SimUnit
+from dwd_sim.can_interface import SimBus
 from dwd_sim.firmware import SimMotor
+from dwd_sim.sim_unit import SimUnit
 from dwd_sim.simple_load import SimpleLoadParams
 from runtime.motors import protocol as p
 from tests.test_sim_firmware import HOST, RS00, read, status, write
