@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from importlib import resources
@@ -25,12 +24,13 @@ from typing import Any
 
 import numpy as np
 
-from runtime.core.errors import DwdError
+from runtime.core.errors import ConfigError, DwdError
+from runtime.core.exits import run_verb
 from runtime.core.notes import Note
 from runtime.motors.events import TickResult
 from runtime.operator.script import ScriptFailed, read_script, run_lines
 from runtime.robot.states import State
-from runtime.session.opening import RunOptions, add_run_arguments, open_session
+from runtime.session.opening import RunOptions, add_run_arguments, open_session, options_from
 from runtime.session.session import Session
 
 SCENARIO = "paper_demo.dwd"
@@ -286,27 +286,20 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.realtime:
         args.bus = "sim-realtime"
-    if args.bus not in ("sim", "sim-realtime"):
-        print("dwd demo: runs on the simulator only (--bus sim or --realtime)", file=sys.stderr)
-        return 2
-    from runtime.session.opening import options_from
-
-    try:
+    def body() -> int:
+        if args.bus not in ("sim", "sim-realtime"):
+            raise ConfigError("runs on the simulator only (--bus sim or --realtime)")
         opts = options_from(args)
         with resources.as_file(resources.files("dwd_lab.scenarios") / SCENARIO) as shipped:
-            script = args.script or shipped
-            code, grader = run_demo(opts, script, echo=not args.json)
-    except KeyboardInterrupt:
-        print("dwd demo: interrupted; every module FREE, motors stopped", file=sys.stderr)
-        return 130
-    except DwdError as exc:
-        print(f"dwd demo: {exc}", file=sys.stderr)
-        return 2
-    rrd = str(opts.record) if opts.record is not None else None
-    if args.json:
-        print(json.dumps({"rrd": rrd, "seed": args.seed, "phases": [
-            {"name": p.title, "kind": p.kind, "ok": p.ok, "sim_s": p.sim_s, "wall_s": p.wall_s,
-             "reason": p.reason, **p.figures} for p in grader.phases]}, indent=1))
-    else:
-        print(_table(grader, rrd))
-    return code
+            code, grader = run_demo(opts, args.script or shipped, echo=not args.json)
+        rrd = str(opts.record) if opts.record is not None else None
+        if args.json:
+            print(json.dumps({"rrd": rrd, "seed": args.seed, "phases": [
+                {"name": p.title, "kind": p.kind, "ok": p.ok, "sim_s": p.sim_s,
+                 "wall_s": p.wall_s, "reason": p.reason, **p.figures}
+                for p in grader.phases]}, indent=1))
+        else:
+            print(_table(grader, rrd))
+        return code
+
+    return run_verb("dwd demo", body, robot=True)

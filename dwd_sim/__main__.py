@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from runtime.core.errors import DwdError
+from runtime.core.exits import run_verb
 
 USAGE = "usage: python -m dwd_sim {bench bus,bench sim,characterise,serve} [options]"
 
@@ -28,14 +28,7 @@ def main(argv: list[str] | None = None) -> int:
         print(USAGE, file=sys.stderr)
         return 2
     shown = "dwd " + ("sim " if verb in (["characterise"], ["serve"]) else "") + " ".join(verb)
-    try:
-        return run(args[len(verb):])
-    except DwdError as exc:
-        print(f"{shown}: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{shown}: interrupted", file=sys.stderr)
-        return 130
+    return run_verb(shown, lambda: run(args[len(verb):]))
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from runtime.core.errors import DwdError
+from runtime.core.exits import run_verb
 
 GENERATED = Path("generated")
 
@@ -205,11 +206,4 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] in OWN_PARSER:
         return OWN_PARSER[argv[0]](argparse.Namespace(command=argv[0], rest=argv[1:]))
     args = parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except DwdError as exc:
-        print(f"dwd {args.command}: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"dwd {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return run_verb(f"dwd {args.command}", lambda: args.func(args))

@@ -11,33 +11,13 @@ Ctrl-C, 143 SIGTERM, 1 the control loop failed.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import signal
-import sys
-from collections.abc import Iterator
 from pathlib import Path
 
-from runtime.core.errors import ConfigError, DwdError
+from runtime.core.errors import ConfigError
+from runtime.core.exits import run_verb
 from runtime.operator.console import run_console
 from runtime.operator.script import run_script
 from runtime.session.opening import add_run_arguments, options_from
-
-
-class Terminated(Exception):
-    """The process was asked to stop (SIGTERM)."""
-
-
-@contextlib.contextmanager
-def terminate_on_sigterm() -> Iterator[None]:
-    """SIGTERM raises `Terminated` in the main thread, so the same clean-up as Ctrl-C runs."""
-    def handler(signum: int, frame: object) -> None:
-        raise Terminated
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,24 +32,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--script", type=Path, metavar="FILE",
                     help="run these commands (one a line, # comments) instead of the console")
     args = ap.parse_args(argv)
-    try:
+
+    def body() -> int:
         opts = options_from(args)
         if args.script is not None and not args.script.is_file():
             raise ConfigError(f"--script {args.script}: no such file")
-        with terminate_on_sigterm():
-            if args.script is not None:
-                return run_script(opts, args.script)
-            return run_console(opts)
-    except Terminated:
-        print("dwd run: terminated; every module FREE, motors stopped", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print("dwd run: interrupted; every module FREE, motors stopped", file=sys.stderr)
-        return 130
-    except DwdError as exc:
-        print(f"dwd run: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # the loop raised: the session has freed and stopped everything
-        print(f"dwd run: the control loop failed: {exc!r}; every module FREE, motors stopped",
-              file=sys.stderr)
-        return 1
+        if args.script is not None:
+            return run_script(opts, args.script)
+        return run_console(opts)
+
+    return run_verb("dwd run", body, robot=True)

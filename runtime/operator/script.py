@@ -67,9 +67,13 @@ def print_note(n: Note) -> None:
         print(n.line(), flush=True)
 
 
-def _said(failure: BaseException) -> str:
-    """An operator's error (the robot's side died) as its line; a bug as its repr."""
-    return str(failure) if isinstance(failure, DwdError) else repr(failure)
+def _loop_failed(failure: BaseException) -> int:
+    """The loop died (the session logged it once, with a traceback if it was a bug, and made
+    the robot safe): one line, exit 1. An operator's error says its line; a bug its repr."""
+    said = str(failure) if isinstance(failure, DwdError) else repr(failure)
+    print(f"dwd run: the control loop failed: {said}; every module FREE, motors stopped",
+          file=sys.stderr)
+    return 1
 
 
 def run_script(opts: RunOptions, path: Path, sinks: list[NoteSink] | None = None) -> int:
@@ -96,15 +100,16 @@ def _run(opts: RunOptions, path: Path, lines: list[tuple[int, str]],
             except ScriptFailed as exc:
                 session.close(reason="script failed")
                 if session.failure is not None:  # the line failed because the loop had died
-                    print(f"dwd run: the control loop failed: {_said(session.failure)}",
-                          file=sys.stderr)
-                    return 1
+                    return _loop_failed(session.failure)
                 print(exc, file=sys.stderr)
                 return 2
+            except Exception as exc:
+                if exc is not session.failure:
+                    raise  # a bug outside the loop: its traceback
+                session.close(reason="control loop failed")  # lock-step: it raised here
+                return _loop_failed(exc)
             if session.failure is not None:
-                print(f"dwd run: the control loop failed: {_said(session.failure)}",
-                      file=sys.stderr)
-                return 1
+                return _loop_failed(session.failure)
     except ScriptFailed as exc:
         print(exc, file=sys.stderr)
         return 2
