@@ -49,6 +49,18 @@ def generated() -> Path:
     return GENERATED
 
 
+def scratch_project(folder: Path, names: tuple[str, ...]) -> Path:
+    """A project in `folder` with these modules' YAML and their build, copied from what
+    `make generate` built (a test of the build itself rebuilds in it)."""
+    import shutil
+
+    (folder / "morphologies").mkdir(parents=True)
+    for name in names:
+        shutil.copy(MORPHOLOGIES / f"{name}.yaml", folder / "morphologies")
+        shutil.copytree(GENERATED / name, folder / "generated" / name)
+    return folder
+
+
 @pytest.fixture(scope="session")
 def specs() -> dict:
     from dwd_codegen.spec import load
@@ -66,3 +78,13 @@ def compiled(generated):
     yield mods
     for m in mods.values():
         m.close()
+
+
+@pytest.fixture(scope="session")
+def shared_robot(generated):
+    """One lock-step session for the closed-loop tests (tests/shared_robot.py)."""
+    from tests.shared_robot import SharedRobot
+
+    robot = SharedRobot(GENERATED)
+    yield robot
+    robot.close()

@@ -17,12 +17,10 @@ import numpy as np
 import pytest
 
 from dwd_lab.bench_faults import default_modules
-from dwd_lab.fault_suite import fault_sim_config, ready
 from runtime.core.errors import DwdError, RefusedCommand
 from runtime.operator.commands import UsageError, execute
 from runtime.robot.states import State
-from runtime.session.opening import RunOptions, open_session
-from tests.conftest import ARMS, BODY_MODULES, END_EFFECTORS, GENERATED
+from tests.conftest import ARMS, BODY_MODULES, END_EFFECTORS
 
 pytestmark = pytest.mark.usefixtures("generated")
 
@@ -55,37 +53,28 @@ def still_running(s) -> None:
     assert all(m.state is State.CONTROL and m.stepped for m in s.robot.modules)
 
 
-def _open(notes=None):
-    return open_session(RunOptions(bus="sim", generated=GENERATED,
-                                   sim_config=fault_sim_config()),
-                        [notes.append] if notes is not None else [])
-
-
 @pytest.fixture(scope="module")
 def pair(generated) -> tuple[str, str]:
     return default_modules(generated)
 
 
-@pytest.fixture(scope="module")
-def robot(pair):
+@pytest.fixture
+def robot(pair, shared_robot):
     """An arm and an end-effector in CONTROL, shared: every test leaves it as it found it."""
-    notes: list = []
-    with _open(notes) as s:
-        for name in pair:
-            ready(s, name)
-        s.notes_seen = notes
-        yield s
+    return shared_robot.ready(*pair)
 
 
 @pytest.fixture(scope="module", params=BODY_MODULES)
-def each(request, pair):
+def each_module(request) -> str:
+    return request.param  # module-scoped: the tests of one module run together
+
+
+@pytest.fixture
+def each(each_module, pair, shared_robot):
     """Every module in morphologies/ in CONTROL (an end-effector on the default arm)."""
-    name = request.param
-    with _open() as s:
-        if name not in ARMS:
-            ready(s, pair[0])
-        ready(s, name)
-        yield s, s.robot.get(name)
+    name = each_module
+    s = shared_robot.ready(name) if name in ARMS else shared_robot.ready(pair[0], name)
+    return s, s.robot.get(name)
 
 
 # ---------------------------------------------------------------------- the operator's lines
@@ -175,7 +164,7 @@ def test_targets_outside_the_limits_or_not_numbers_are_refused_on_every_module(e
             q[k] = value
             refused_in_one_line(s, f"target {m.name} {_pose(q)}", RefusedCommand,
                                 f"{master.name}={value:g}")
-            assert words in _message(s, f"target {m.name} {_pose(q)}")
+            assert words in refusal_of(s, f"target {m.name} {_pose(q)}")
         for word in ("nan", "inf", "-inf", "1e999", "0x10", "one"):
             q = [repr(float(v)) for v in mid]
             q[k] = word
@@ -187,7 +176,8 @@ def test_targets_outside_the_limits_or_not_numbers_are_refused_on_every_module(e
     assert not math.isnan(float(m.control.q_ref.sum()))
 
 
-def _message(s, line: str) -> str:
+def refusal_of(s, line: str) -> str:
+    """The one line `line` is refused with (it must be)."""
     try:
         execute(s, line)
     except DwdError as exc:

@@ -11,14 +11,14 @@ import can
 import pytest
 
 from dwd_lab.bench_faults import default_modules
-from dwd_lab.fault_suite import fault_sim_config, ready
+from dwd_lab.fault_suite import fault_sim_config
 from runtime.core.errors import DwdError
 from runtime.operator.commands import execute
 from runtime.operator.script import ScriptFailed, read_script, run_lines
 from runtime.robot.states import State
 from runtime.session.opening import RunOptions, open_session
 from tests.conftest import ARMS, BODY_MODULES, END_EFFECTORS, GENERATED, MORPHOLOGIES
-from tests.test_bad_input import snapshot
+from tests.test_bad_input import refusal_of, snapshot
 
 pytestmark = pytest.mark.usefixtures("generated")
 
@@ -107,17 +107,9 @@ def test_a_stale_or_damaged_module_is_refused_at_attach(tmp_path, damage, words)
     with _session(generated) as s:
         for name in BODY_MODULES:
             _one_line_refusal(s, f"attach {name}", words)
-            assert "make generate" in _said(s, f"attach {name}")
+            assert "make generate" in refusal_of(s, f"attach {name}")
         assert s.robot.modules == () and s.world.attached() == (None, None)
         s.advance(0.05)  # the loop runs on
-
-
-def _said(s, line: str) -> str:
-    try:
-        execute(s, line)
-    except DwdError as exc:
-        return str(exc)
-    raise AssertionError(f"{line!r} was accepted")
 
 
 # ---------------------------------------------------------------------- scripts
@@ -173,27 +165,27 @@ def _garbage(host: int, motor: int) -> list[tuple[str, can.Message]]:
     ]
 
 
-def test_garbage_frames_on_the_bus_are_noted_and_change_nothing(generated):
-    notes: list = []
+def test_garbage_frames_on_the_bus_are_noted_and_change_nothing(generated, shared_robot):
     arm = default_modules(generated)[0]
-    with _session(notes=notes) as s:
-        ready(s, arm)
-        sim = getattr(s.bus, "wrapped", s.bus)
-        unit = s.robot.unit
-        m = s.robot.get(arm)
-        for what, msg in _garbage(unit.host_id, unit.motors[m.wiring.motor_index[0]].can_id):
-            s.advance(1.1)  # the stray-frame note is at most once a second
-            before = snapshot(s)[1:]
-            q_ref = m.control.q_ref.copy()
-            seen = len(notes)
-            sim.inject(msg)
-            s.advance(0.05)
-            assert snapshot(s)[1:] == before, what
-            assert (m.control.q_ref == q_ref).all() and m.state is State.CONTROL, what
-            assert m.control.out.converged[0] == 1.0, what
-            said = [n for n in notes[seen:] if n.kind == "stray_frames"]
-            filtered = msg.arbitration_id & 0xFF != unit.host_id and msg.is_extended_id
-            assert filtered or len(said) == 1, (what, [n.text for n in notes[seen:]])
-            assert all("\n" not in n.text for n in said)
-        assert not [n for n in notes if n.kind == "fault"]
+    s = shared_robot.ready(arm)
+    first = len(shared_robot.notes)
+    notes = shared_robot.notes  # from `first` on: this test's
+    sim = getattr(s.bus, "wrapped", s.bus)
+    unit = s.robot.unit
+    m = s.robot.get(arm)
+    for what, msg in _garbage(unit.host_id, unit.motors[m.wiring.motor_index[0]].can_id):
+        s.advance(1.1)  # the stray-frame note is at most once a second
+        before = snapshot(s)[1:]
+        q_ref = m.control.q_ref.copy()
+        seen = len(notes)
+        sim.inject(msg)
+        s.advance(0.05)
+        assert snapshot(s)[1:] == before, what
+        assert (m.control.q_ref == q_ref).all() and m.state is State.CONTROL, what
+        assert m.control.out.converged[0] == 1.0, what
+        said = [n for n in notes[seen:] if n.kind == "stray_frames"]
+        filtered = msg.arbitration_id & 0xFF != unit.host_id and msg.is_extended_id
+        assert filtered or len(said) == 1, (what, [n.text for n in notes[seen:]])
+        assert all("\n" not in n.text for n in said)
+    assert not [n for n in notes[first:] if n.kind == "fault"]
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +14,7 @@ import pytest
 
 from runtime.core.errors import StaleModuleError
 from runtime.model.module import CompiledModule
-from tests.conftest import MORPHOLOGIES, ROOT
+from tests.conftest import ROOT, scratch_project
 
 
 def generate(project: Path, *files: str) -> subprocess.CompletedProcess:
@@ -25,14 +24,10 @@ def generate(project: Path, *files: str) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture
-def project(tmp_path: Path) -> Path:
-    """A scratch project with the motor-unit and the parallel gripper (the quickest build)."""
-    (tmp_path / "morphologies").mkdir()
-    for name in ("motor_unit", "parallel_gripper"):
-        shutil.copy(MORPHOLOGIES / f"{name}.yaml", tmp_path / "morphologies")
-    proc = generate(tmp_path)
-    assert proc.returncode == 0, proc.stderr
-    return tmp_path
+def project(tmp_path: Path, generated) -> Path:
+    """A scratch project with the motor-unit and the parallel gripper as `make generate`
+    built them (test_unchanged_modules_are_not_rebuilt: the copy is current)."""
+    return scratch_project(tmp_path, ("motor_unit", "parallel_gripper"))
 
 
 def test_manifest_describes_the_build(project):

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from dwd_lab.bench_faults import default_modules
+from dwd_lab.fault_suite import fault_sim_config
 from runtime.core.errors import DwdError
 from runtime.core.notes import Repeats
 from runtime.operator.commands import COMMANDS, UsageError, execute
@@ -50,7 +51,8 @@ def test_help_gives_each_commands_usage_what_it_does_and_an_example():
 @pytest.fixture(scope="module")
 def session(generated):
     notes: list = []
-    with open_session(RunOptions(bus="sim", generated=GENERATED), [notes.append]) as s:
+    with open_session(RunOptions(bus="sim", generated=GENERATED,  # quick ATTACH
+                                 sim_config=fault_sim_config()), [notes.append]) as s:
         s.notes_seen = notes
         yield s
 

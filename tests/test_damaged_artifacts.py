@@ -21,23 +21,16 @@ from hypothesis import strategies as st
 
 from runtime.core.errors import StaleModuleError
 from runtime.model.module import CompiledModule
-from tests.conftest import MORPHOLOGIES, ROOT
+from tests.conftest import ROOT, scratch_project
 
 GRIPPER = "parallel_gripper"  # the quickest module to build
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory) -> Path:
-    """A scratch project with the motor-unit and the parallel gripper, generated once."""
-    project = tmp_path_factory.mktemp("built")
-    (project / "morphologies").mkdir()
-    for name in ("motor_unit", GRIPPER):
-        shutil.copy(MORPHOLOGIES / f"{name}.yaml", project / "morphologies")
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.run([sys.executable, "-m", "dwd_codegen", "generate"], cwd=project,
-                          capture_output=True, text=True, env=env)
-    assert proc.returncode == 0, proc.stderr
-    return project
+def built(tmp_path_factory, generated) -> Path:
+    """A scratch project with the motor-unit and the parallel gripper as `make generate`
+    built them."""
+    return scratch_project(tmp_path_factory.mktemp("built"), ("motor_unit", GRIPPER))
 
 
 @pytest.fixture

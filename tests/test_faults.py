@@ -6,6 +6,10 @@ modules the fault concerns FREE within 3 ticks of its first sign, zero torque
 to their motors from the next tick on in the `--can-log` trace and stop last,
 no exception escaped, the other module kept running in CONTROL. Every module
 in morphologies/ is also faulted once (its motor falls silent).
+
+The fast suite runs one scenario per reaction class (the first of each `expect`
+in `SCENARIOS`; the missing reply's class by the every-module test below), the
+others are `-m slow`: each scenario is a whole session of its own.
 """
 
 from __future__ import annotations
@@ -30,7 +34,27 @@ def _survived(o) -> None:
     assert o.survived, f"{o.name}: " + "; ".join(o.problems)
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda s: s.name)
+#: reaction classes the fast suite answers in the every-module test instead
+BY_EVERY_MODULE = {"missing_reply"}
+
+
+def _one_per_reaction() -> list:
+    """Every scenario; the first of each reaction class fast, the rest `-m slow`."""
+    first: dict[str, str] = {}
+    for sc in SCENARIOS:
+        first.setdefault(sc.expect, sc.name)
+    fast = {name for expect, name in first.items() if expect not in BY_EVERY_MODULE}
+    return [pytest.param(sc, id=sc.name, marks=() if sc.name in fast else pytest.mark.slow)
+            for sc in SCENARIOS]
+
+
+def test_every_reaction_class_has_a_fast_scenario():
+    classes = {sc.expect for sc in SCENARIOS}
+    fast = {p.values[0].expect for p in _one_per_reaction() if not p.marks}
+    assert fast | BY_EVERY_MODULE == classes and classes >= BY_EVERY_MODULE
+
+
+@pytest.mark.parametrize("scenario", _one_per_reaction())
 def test_a_fault_is_answered_within_three_ticks_with_zero_torque(scenario, pair, tmp_path):
     arm, ee = pair
     o = run_scenario(scenario, arm, ee, generated=GENERATED, workdir=tmp_path)

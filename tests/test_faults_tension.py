@@ -22,8 +22,9 @@ pytestmark = pytest.mark.usefixtures("generated")
 UNDER_READ = {"parallel_gripper"}
 
 
-@pytest.mark.parametrize("ee", [pytest.param(e, marks=pytest.mark.xfail(
-    strict=True, reason="the pull under-reads at overspeed (discrete integrator)"))
+# (the known under-read is a whole session that only confirms it still fails: -m slow)
+@pytest.mark.parametrize("ee", [pytest.param(e, marks=(pytest.mark.slow, pytest.mark.xfail(
+    strict=True, reason="the pull under-reads at overspeed (discrete integrator)")))
     if e in UNDER_READ else e for e in END_EFFECTORS])
 def test_measured_tension_follows_the_true_one_past_the_motors_limit(ee, generated):
     arm, _ = default_modules(generated)

@@ -7,7 +7,8 @@ import pytest
 
 from tests.conftest import BODY_MODULES
 
-N_SAMPLES = 1000
+#: inputs per function: a hundred by default, a thousand (the same hundred first) under -m slow
+SAMPLES = [100, pytest.param(1000, marks=pytest.mark.slow)]
 
 
 def random_poses(spec, n: int, seed: int) -> np.ndarray:
@@ -64,9 +65,10 @@ def random_inputs(module, fn, spec, n: int, seed: int) -> list[dict]:
     return samples
 
 
+@pytest.mark.parametrize("n_samples", SAMPLES)
 @pytest.mark.parametrize("name", BODY_MODULES)
-def test_every_generated_function_matches_symbolic(name, loaded, specs):
-    """1,000 inputs per function; the difference ≤ 1e-12 of the value's size."""
+def test_every_generated_function_matches_symbolic(name, n_samples, loaded, specs):
+    """`n_samples` inputs per function; the difference ≤ 1e-12 of the value's size."""
     from dwd_codegen.functions import module_functions
     from dwd_codegen.model import build
 
@@ -75,8 +77,8 @@ def test_every_generated_function_matches_symbolic(name, loaded, specs):
     symbolic = module_functions(spec, build(spec))
     assert {f.name() for f in symbolic} | {"step_feedback"} == set(module.functions)
     for f in symbolic:
-        inputs = random_inputs(module, f, spec, N_SAMPLES, seed=len(f.name()))
-        batch = f.map(N_SAMPLES)
+        inputs = random_inputs(module, f, spec, n_samples, seed=len(f.name()))
+        batch = f.map(n_samples)
         stacked = [np.hstack([np.asarray(x[name], dtype=float).reshape(
             f.size1_in(i), f.size2_in(i), order="F") for x in inputs])
             for i, name in enumerate(f.name_in())]

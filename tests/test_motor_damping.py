@@ -12,65 +12,54 @@ import numpy as np
 import pytest
 
 from runtime.operator.commands import execute
-from runtime.robot.states import State
-from runtime.session.opening import RunOptions, open_session
-from tests.conftest import ARMS, END_EFFECTORS, GENERATED
+from tests.conftest import ARMS, END_EFFECTORS
 from tests.test_spec_checks import only, original, problems_of
 
 pytestmark = pytest.mark.usefixtures("generated")
 
 
-def _ready(session, name):
-    for line in (f"attach {name}", f"wait engaged {name} 40", f"calibrate {name}",
-                 f"wait settled {name} 12", f"control {name}"):
-        execute(session, line)
-    assert session.robot.get(name).state is State.CONTROL
-
-
 @pytest.mark.parametrize("arm", ARMS)
-def test_the_set_point_is_the_speed_the_motors_then_turn_at(arm):
+def test_the_set_point_is_the_speed_the_motors_then_turn_at(arm, shared_robot, compiled):
     """During a move every wire's motor turns at about the commanded set-point, sign and
     size; the command carries the description's Kd; held still, the set-point is ~0."""
-    with open_session(RunOptions(bus="sim", generated=GENERATED), []) as s:
-        _ready(s, arm)
-        m = s.robot.get(arm)
-        kd = m.body.control.motor_kd_nm_s_rad
-        if kd == 0.0:  # the set-point is then only sent, never acted on
-            pytest.skip(f"{arm}: control.motor_kd_nm_s_rad is 0 (no motor-side damping)")
-        idx = list(m.wiring.motor_index)
-        sent, turned = [], []
+    kd = compiled[arm].body.control.motor_kd_nm_s_rad
+    if kd == 0.0:  # the set-point is then only sent, never acted on
+        pytest.skip(f"{arm}: control.motor_kd_nm_s_rad is 0 (no motor-side damping)")
+    s = shared_robot.ready(arm)
+    m = s.robot.get(arm)
+    idx = list(m.wiring.motor_index)
+    sent, turned = [], []
 
-        def observe(t_s, result):
-            if m.move is not None:
-                sent.append([s.robot.commands[i].velocity_rad_s for i in idx])
-                turned.append([result.feedback[i].velocity_rad_s for i in idx])
-                assert all(s.robot.commands[i].kd_nm_s_rad == kd for i in idx)
+    def observe(t_s, result):
+        if m.move is not None:
+            sent.append([s.robot.commands[i].velocity_rad_s for i in idx])
+            turned.append([result.feedback[i].velocity_rad_s for i in idx])
+            assert all(s.robot.commands[i].kd_nm_s_rad == kd for i in idx)
 
-        s.loop.observers.append(observe)
-        lo, hi = m.body.q_lo, m.body.q_hi
-        execute(s, "target " + " ".join(f"{v:.6f}" for v in lo + 0.7 * (hi - lo)))
-        execute(s, f"wait settled {arm} 10")
-        s.advance(0.5)
-        sent_a, turned_a = np.array(sent[:-2]), np.array(turned[2:])  # sent next tick, seen after
-        moving = np.abs(sent_a) > 0.2 * np.abs(sent_a).max(axis=0)
-        assert moving.sum() > 20
-        assert np.corrcoef(sent_a[moving], turned_a[moving])[0, 1] > 0.9
-        ratio = np.median(turned_a[moving] / sent_a[moving])
-        assert 0.7 < ratio < 1.3, ratio
-        held = [s.robot.commands[i].velocity_rad_s for i in idx]
-        assert np.max(np.abs(held)) < 0.05 * np.abs(sent_a).max()
+    s.loop.observers.append(observe)
+    lo, hi = m.body.q_lo, m.body.q_hi
+    far = 0.7 if np.mean((m.control.out.q_hat - lo) / (hi - lo)) < 0.5 else 0.3  # a real move
+    execute(s, "target " + " ".join(f"{v:.6f}" for v in lo + far * (hi - lo)))
+    execute(s, f"wait settled {arm} 10")
+    s.advance(0.5)
+    sent_a, turned_a = np.array(sent[:-2]), np.array(turned[2:])  # sent next tick, seen after
+    moving = np.abs(sent_a) > 0.2 * np.abs(sent_a).max(axis=0)
+    assert moving.sum() > 20
+    assert np.corrcoef(sent_a[moving], turned_a[moving])[0, 1] > 0.9
+    ratio = np.median(turned_a[moving] / sent_a[moving])
+    assert 0.7 < ratio < 1.3, ratio
+    held = [s.robot.commands[i].velocity_rad_s for i in idx]
+    assert np.max(np.abs(held)) < 0.05 * np.abs(sent_a).max()
 
 
 @pytest.mark.parametrize("ee", END_EFFECTORS)
-def test_tension_mode_sends_the_tension_alone(ee):
-    with open_session(RunOptions(bus="sim", generated=GENERATED), []) as s:
-        _ready(s, ARMS[0])
-        _ready(s, ee)
-        e = s.robot.get(ee)
-        execute(s, f"grasp {ee} {float(e.wiring.f_min_n[0]) + 10.0}")
-        s.advance(0.2)
-        c = s.robot.commands[e.wiring.motor_index[0]]
-        assert (c.velocity_rad_s, c.kd_nm_s_rad) == (0.0, 0.0)
+def test_tension_mode_sends_the_tension_alone(ee, shared_robot):
+    s = shared_robot.ready(ARMS[0], ee)
+    e = s.robot.get(ee)
+    execute(s, f"grasp {ee} {float(e.wiring.f_min_n[0]) + 10.0}")
+    s.advance(0.2)
+    c = s.robot.commands[e.wiring.motor_index[0]]
+    assert (c.velocity_rad_s, c.kd_nm_s_rad) == (0.0, 0.0)
 
 
 def test_retune_refuses_a_kd_beyond_the_motors_range(compiled):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import pytest
 
 from dwd_lab.bench_faults import default_modules
+from dwd_lab.fault_suite import fault_sim_config
 from runtime.operator.commands import execute
 from runtime.session.opening import DEFAULT_RECORD_HZ, RunOptions, open_session
 from tests.conftest import GENERATED
@@ -27,7 +28,7 @@ def test_a_simulated_minute_at_500_hz_with_an_arm_and_an_end_effector_fits_in_15
     path = tmp_path / "size.rrd"
     arm, ee = default_modules(GENERATED)
     with open_session(RunOptions(bus="sim", rate_hz=500.0, generated=GENERATED,
-                                 record=path), []) as s:
+                                 record=path, sim_config=fault_sim_config()), []) as s:
         for name in (arm, ee):
             for line in (f"attach {name}", f"wait engaged {name} 40", f"calibrate {name}",
                          f"wait settled {name} 15", f"control {name}"):

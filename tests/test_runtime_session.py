@@ -2,7 +2,9 @@
 
 Closed loop through everything the operator uses (the command table, the
 session, the state machine, the driver on the `dwd-sim` bus and the MuJoCo
-plant), every arm and end-effector in morphologies/.
+plant), every arm and end-effector in morphologies/. The arms attach at the
+shipped simulator's features (the paper's ATTACH); the end-effectors ride on
+the shared, already ready arm (tests/shared_robot.py).
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dwd_lab.fault_suite import fault_sim_config
 from runtime.core.errors import RefusedCommand
 from runtime.operator.commands import UsageError, execute
 from runtime.robot.states import State
@@ -35,6 +38,14 @@ def session():
         yield s
 
 
+@pytest.fixture
+def quick_session():
+    """A fresh session on features that engage within a twelfth of a turn (not ATTACH's test)."""
+    with open_session(RunOptions(bus="sim", generated=GENERATED,
+                                 sim_config=fault_sim_config()), []) as s:
+        yield s
+
+
 @pytest.mark.parametrize("arm", ARMS)
 def test_every_arm_reaches_its_target(arm, session):
     _ready(session, arm)
@@ -55,10 +66,9 @@ def test_every_arm_reaches_its_target(arm, session):
 
 
 @pytest.mark.parametrize("ee", END_EFFECTORS)
-def test_an_end_effector_is_driven_through_the_arms_bowden_slot(ee, session):
+def test_an_end_effector_is_driven_through_the_arms_bowden_slot(ee, shared_robot):
     arm = ARMS[0]
-    _ready(session, arm)
-    _ready(session, ee)
+    session = shared_robot.ready(arm, ee)
     a, e = session.robot.get(arm), session.robot.get(ee)
     motor = session.robot.unit.motor_of_slot(a.body.ee_mount.wire_slot)
     assert e.wiring.motor_index == (motor,)
@@ -70,7 +80,8 @@ def test_an_end_effector_is_driven_through_the_arms_bowden_slot(ee, session):
     assert motor not in a.wiring.motor_index
 
 
-def test_refusals_leave_the_state_unchanged(session):
+def test_refusals_leave_the_state_unchanged(quick_session):
+    session = quick_session
     arm, other = ARMS[0], ARMS[-1]
     ee = END_EFFECTORS[0]
     cases = [
@@ -110,7 +121,8 @@ def test_refusals_leave_the_state_unchanged(session):
         execute(session, f"detach {arm}")
 
 
-def test_detach_frees_then_unloads_and_the_library_refuses_calls(session):
+def test_detach_frees_then_unloads_and_the_library_refuses_calls(quick_session):
+    session = quick_session
     arm = ARMS[0]
     execute(session, f"attach {arm}")
     m = session.robot.get(arm)

@@ -12,6 +12,7 @@ import json
 import numpy as np
 import pytest
 
+from dwd_lab.fault_suite import fault_sim_config  # quick ATTACH: not this file's subject
 from runtime.operator.commands import execute
 from runtime.session.opening import RunOptions, open_session
 from tests.conftest import ARMS, END_EFFECTORS, GENERATED
@@ -29,14 +30,15 @@ pytestmark = pytest.mark.usefixtures("generated")
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """An arm and an end-effector attached, calibrated, moved; then the end-effector detached.
+    """An arm and an end-effector attached, calibrated, moved; then the end-effector detached
+    (on features that engage quickly: the recording, not ATTACH, is what is tested).
 
     Every tick recorded (record_hz = the rate), so values can be checked tick by tick."""
     path = tmp_path_factory.mktemp("rec") / "session.rrd"
     arm, ee = ARMS[0], END_EFFECTORS[0]
     times: dict[str, float] = {}
     with open_session(RunOptions(bus="sim", generated=GENERATED, record=path, seed=5,
-                                 record_hz=500.0), []) as s:
+                                 record_hz=500.0, sim_config=fault_sim_config()), []) as s:
         execute(s, "phase attach: both")
         for name in (arm, ee):
             for line in (f"attach {name}", f"wait engaged {name} 40", f"calibrate {name}"):

@@ -116,7 +116,8 @@ def test_without_wdu_and_gearbox_friction_there_is_no_band(generated, specs):
     assert abs(measure.friction_band_n(cfg, generated, arm, wire, 6.0)) < 1.0
 
 
-@pytest.mark.parametrize("rate_hz", [50, 100, 500, 1000])
+@pytest.mark.parametrize("rate_hz", [50, pytest.param(100, marks=pytest.mark.slow), 500,
+                                     pytest.param(1000, marks=pytest.mark.slow)])
 def test_attach_engages_at_every_host_rate(generated, rate_hz):
     """The firmware's velocity loop runs at its own rate: a 50 Hz host cannot unsettle it."""
     cfg = dataclasses.replace(SimConfig.load(None, "none"), objects=())
