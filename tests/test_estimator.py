@@ -144,10 +144,12 @@ def kkt_violation(module, l, q_hat, strain, l_extra) -> np.ndarray:
     return bad / (curvature * tol + 1e-300)
 
 
+@pytest.mark.parametrize("poses", [1000, pytest.param(10_000, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("tighter", [1.0, 1e-3])
 @pytest.mark.parametrize("name", BODY_MODULES)
-def test_no_false_non_convergence_on_10000_noisy_poses(name, tighter, modules):
-    """Noise 1e-6-1e-4 m on l (the encoder's own scale), warm-started as on the robot.
+def test_no_false_non_convergence_on_noisy_poses(name, tighter, poses, modules):
+    """Noise 1e-6-1e-4 m on l (the encoder's own scale), warm-started as on the robot;
+    1,000 poses by default, 10,000 (the same 1,000 first) under -m slow.
 
     Every estimate must say converged, and be optimal by an independent
     first-order check (to within 10 steps of the tolerance). Also at a tolerance
@@ -162,7 +164,7 @@ def test_no_false_non_convergence_on_10000_noisy_poses(name, tighter, modules):
     tol = tighter * np.asarray(module.params["control"]["estimator_tol"])
     zero = np.zeros(module.n_wires)
     iterations, worst = [], 0.0
-    for k in range(10_000):
+    for k in range(poses):
         q = lo + (hi - lo) * rng.random(len(lo))
         noise = 10 ** rng.uniform(-6, -4)
         l = module["H"](q)[0] + rng.normal(0, noise, module.n_wires)
@@ -172,7 +174,7 @@ def test_no_false_non_convergence_on_10000_noisy_poses(name, tighter, modules):
         iterations.append(its[0])
         worst = max(worst, kkt_violation(module, l, q_hat, zero, zero).max() / tighter)
     assert worst <= 10.0, worst
-    print(f"{name} (tol × {tighter:g}): 10,000 noisy poses, iterations median "
+    print(f"{name} (tol × {tighter:g}): {poses} noisy poses, iterations median "
           f"{np.median(iterations):.0f}, max {max(iterations):.0f}, worst first-order error "
           f"{worst:.2g} × tol")
 

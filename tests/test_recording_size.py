@@ -24,6 +24,7 @@ CONTROL_S = 8.0
 MB_PER_MIN = 15.0
 
 
+@pytest.mark.slow  # a recorded session of its own; the recording's content: test_session_recording
 def test_a_simulated_minute_at_500_hz_with_an_arm_and_an_end_effector_fits_in_15_mb(tmp_path):
     path = tmp_path / "size.rrd"
     arm, ee = default_modules(GENERATED)

@@ -42,14 +42,17 @@ def test_a_good_script_runs_to_its_end(tmp_path):
     assert "Traceback" not in proc.stdout + proc.stderr
 
 
+# a process each: a malformed line and a refused one fast, the rest -m slow (every one of them
+# is also refused in-process, tests/test_bad_input*.py)
 @pytest.mark.parametrize(("line", "words"), [
     ("frobnicate 3", "unknown command 'frobnicate'"),
-    ("attach a b", "usage: attach [<module>]"),
-    ("target 0.1", "target: no module is attached; attach one first"),
+    pytest.param("attach a b", "usage: attach [<module>]", marks=pytest.mark.slow),
+    pytest.param("target 0.1", "target: no module is attached; attach one first",
+                 marks=pytest.mark.slow),
     ("control {arm}", "CONTROL needs a finished CALIBRATE (state ATTACH)"),
-    ("wait 0.2 0.3", "usage: wait"),
-    ("wait state {arm} FLYING", "unknown state 'FLYING'"),
-    ("wait engaged {arm} 0.5", "not engaged after 0.5 s"),
+    pytest.param("wait 0.2 0.3", "usage: wait", marks=pytest.mark.slow),
+    pytest.param("wait state {arm} FLYING", "unknown state 'FLYING'", marks=pytest.mark.slow),
+    pytest.param("wait engaged {arm} 0.5", "not engaged after 0.5 s", marks=pytest.mark.slow),
 ])
 def test_a_bad_line_stops_the_script_with_file_and_line(tmp_path, line, words):
     arm = ARMS[0]

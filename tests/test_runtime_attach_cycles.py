@@ -26,6 +26,7 @@ def _generate(project: Path) -> None:
     assert proc.returncode == 0, proc.stderr
 
 
+@pytest.mark.slow  # two builds (CasADi, gcc) while a session runs; a build: test_build_and_loader
 def test_a_module_generated_while_running_attaches_without_a_restart(tmp_path):
     project = tmp_path / "lab"
     shutil.copytree(MORPHOLOGIES, project / "morphologies")
@@ -61,6 +62,7 @@ def _rss_kb() -> int:
         return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
 
 
+@pytest.mark.slow  # a soak; loading and unloading alone: test_module_state's fifty cycles
 def test_fifty_attach_detach_cycles_leak_no_files_or_memory():
     arm = ARMS[0]
     with open_session(RunOptions(bus="sim", generated=GENERATED), []) as s:
