@@ -25,7 +25,7 @@ def demo(*args: str) -> subprocess.CompletedProcess:
                           timeout=600)
 
 
-@pytest.mark.slow  # minutes: every phase of it is also a fast test of its own (README, Testing)
+@pytest.mark.slow  # minutes; every phase of it is a fast test of its own (docs/testing.md)
 def test_the_whole_scenario_passes_every_phase(tmp_path):
     rrd = tmp_path / "demo.rrd"
     proc = demo("--json", "--record", str(rrd))
