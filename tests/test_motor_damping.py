@@ -11,22 +11,31 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dwd_lab.fault_suite import fault_sim_config
 from runtime.operator.commands import execute
-from tests.conftest import ARMS, END_EFFECTORS
+from runtime.session.opening import RunOptions, open_session
+from tests.conftest import ARMS, END_EFFECTORS, GENERATED
+from tests.shared_robot import make_ready
 from tests.test_spec_checks import only, original, problems_of
 
 pytestmark = pytest.mark.usefixtures("generated")
 
 
 @pytest.mark.parametrize("arm", ARMS)
-def test_the_set_point_is_the_speed_the_motors_then_turn_at(arm, shared_robot, compiled):
+def test_the_set_point_is_the_speed_the_motors_then_turn_at(arm, compiled):
     """During a move every wire's motor turns at about the commanded set-point, sign and
     size; the command carries the description's Kd; held still, the set-point is ~0."""
     kd = compiled[arm].body.control.motor_kd_nm_s_rad
     if kd == 0.0:  # the set-point is then only sent, never acted on
         pytest.skip(f"{arm}: control.motor_kd_nm_s_rad is 0 (no motor-side damping)")
-    s = shared_robot.ready(arm)
-    m = s.robot.get(arm)
+    with open_session(RunOptions(bus="sim", generated=GENERATED,
+                                 sim_config=fault_sim_config()), []) as s:
+        make_ready(s, arm)  # its own robot: the move starts from the calibration pose
+        _move_and_watch(s, s.robot.get(arm), kd)
+
+
+def _move_and_watch(s, m, kd: float) -> None:
+    arm = m.name
     idx = list(m.wiring.motor_index)
     sent, turned = [], []
 
@@ -38,8 +47,7 @@ def test_the_set_point_is_the_speed_the_motors_then_turn_at(arm, shared_robot, c
 
     s.loop.observers.append(observe)
     lo, hi = m.body.q_lo, m.body.q_hi
-    far = 0.7 if np.mean((m.control.out.q_hat - lo) / (hi - lo)) < 0.5 else 0.3  # a real move
-    execute(s, "target " + " ".join(f"{v:.6f}" for v in lo + far * (hi - lo)))
+    execute(s, "target " + " ".join(f"{v:.6f}" for v in lo + 0.7 * (hi - lo)))
     execute(s, f"wait settled {arm} 10")
     s.advance(0.5)
     sent_a, turned_a = np.array(sent[:-2]), np.array(turned[2:])  # sent next tick, seen after
