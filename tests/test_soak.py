@@ -25,6 +25,7 @@ def _check(f: dict) -> None:
     assert f["after_close"]["open_files"] <= f["start"]["open_files"]
 
 
+@pytest.mark.slow  # minutes of demo under faults; each fault alone: test_faults.py (fast)
 def test_a_short_soak_answers_every_fault_and_loses_nothing(tmp_path):
     f = soak(0.75, 4.0, 3, GENERATED, tmp_path / "soak.rrd")
     _check(f)
