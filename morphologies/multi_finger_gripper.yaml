@@ -115,10 +115,14 @@ control:
   min_ticks_per_cycle: 30
   lambda: 1.0e6     # the 9 mm moment arms need it: the QP's trade-off leaves 0.2 % unmet
   modes: [tension]
-  # The paper grasps by tension levels. Through two Wire Detach Units and a gearbox up to
-  # twice the paper's friction (the as-built robots, dwd_sim/default_sim.yaml) 25 N reaches
-  # the hand as 17-19 N, too little to close the fingers past their bands; with the routing
-  # points 1.5 mm off on 9 mm moment arms the fingers close unevenly, and the cylinder is held
-  # through a lift on robots 0-4 only from about 70 N at the motor (measured by lifting it).
-  tension_levels_n: [25, 50, 75]
+  # The paper grasps by tension levels, set at the motor. A closing winds the wire in against
+  # the friction of two Wire Detach Units and the gearbox, so the hand gets the level less
+  # that band: (0.5 + 0.0605·T)·2 + 1.9 N at the paper's friction, twice that on an as-built
+  # robot at the top of its tolerance (dwd_sim/default_sim.yaml), i.e. 0.76·T − 5.8 N. With the
+  # routing points 1.5 mm off on 9 mm moment arms the fingers close unevenly (the distal
+  # phalanges carry the cylinder): robot 4 held 57 N at the hand after closing at 75 N, the
+  # lift dipped it to 45 N and the cylinder slipped; at 100 N it held 77 N and the cylinder
+  # through the lift (true wire tension, dwd_lab's demo phase). L3 = 100 N leaves ≥ 70 N at
+  # the hand at 2× friction.
+  tension_levels_n: [25, 50, 100]
   estimator: {rel_tol: 1.0e-9, max_iter: 30}

@@ -39,6 +39,12 @@ class Settings:
     #: CALIBRATE → CONTROL: the tensions pass from the calibration's to the controller's over
     #: this long (dropping 160 N to 20 N at once jerks the arm and unloads 2 mm of wire stretch)
     blend_s: float = 0.3
+    #: A grasp closes in tension mode; without damping the rotor (about 4 kg through a 16 mm
+    #: pulley) runs into the object and the impact is locked into the wire by the friction
+    #: band (robot 0's parallel gripper stalled at 38 N for 30 N commanded: 0.3 mm of
+    #: stretch the estimator does not see, 0.6 mm of jaw width). The motor's own Kd about zero
+    #: speed slows the closing to a creep (a few rad/s) and leaves the stall's tension alone.
+    grasp_kd_nm_s_rad: float = 0.1
 
 
 class GraspWatch:
@@ -320,8 +326,10 @@ class AttachedModule:
         if self._t_s < self._blend_until:
             torques = self._blend(out.f_ref_n.tolist())
         # the MIT command: the torque, and the motor's own damping about the planned speed
-        for i, (t, v, kd) in enumerate(zip(torques, out.omega_ref.tolist(), out.kd_ref.tolist(),
-                                           strict=True)):
+        kds = out.kd_ref.tolist()
+        if self.grasp is not None:  # a grasp: tension mode, damped about zero speed
+            kds = [self.settings.grasp_kd_nm_s_rad] * len(kds)
+        for i, (t, v, kd) in enumerate(zip(torques, out.omega_ref.tolist(), kds, strict=True)):
             self.commands[i] = MotorCommand(t, v, kd)
 
     def _blend(self, f_ref: list[float]) -> list[float]:
