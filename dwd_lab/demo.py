@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from dwd_lab.demo_health import Health
 from runtime.core.errors import DwdError
 from runtime.core.notes import Note
 from runtime.motors.events import TickResult
@@ -92,6 +93,7 @@ class Grader:
         self.phases: list[Phase] = []
         self.session: Session | None = None
         self._truth: Any = None
+        self.health = Health()  # residuals and true tensions of every module in CONTROL
 
     @property
     def current(self) -> Phase | None:
@@ -120,9 +122,13 @@ class Grader:
     # a TickObserver
     def observe(self, t_s: float, result: TickResult) -> None:
         p, s = self.current, self.session
-        if p is None or s is None or s.world is None or p.kind not in ("track", "lift"):
+        if p is None or s is None or s.world is None:
+            return
+        if p.kind not in ("track", "lift"):
+            self.health.observe(s, None)
             return
         truth, self._truth = self._truth, s.world.truth()  # lock-step: read after the plant
+        self.health.observe(s, self._truth)
         if truth is None:                                  # moved on: pair it a tick later
             return
         if p.kind == "track":
@@ -214,6 +220,8 @@ def _table(grader: Grader, rrd: str | None) -> str:
         why = f"  FAILED: {p.reason}" if not p.ok else ""
         rows.append(f"{p.title[:62]:62s} {p.sim_s:7.1f} {p.wall_s:7.1f}  "
                     f"{'yes' if p.ok else 'NO ':3s} {figs}{why}")
+    for name, h in grader.health.figures().items():  # what the safety limits are derived from
+        rows.append(f"healthy {name}: " + ", ".join(f"{k} {v}" for k, v in _flat(h)))
     if rrd:
         rows += [f"recording: {rrd}", f"open it with: dwd view {rrd}"]
     return "\n".join(rows)
@@ -304,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     rrd = str(opts.record) if opts.record is not None else None
     if args.json:
-        print(json.dumps({"rrd": rrd, "seed": args.seed, "phases": [
+        print(json.dumps({"rrd": rrd, "seed": args.seed, "as_built": opts.as_built,
+                          "health": grader.health.figures(), "phases": [
             {"name": p.title, "kind": p.kind, "ok": p.ok, "sim_s": p.sim_s, "wall_s": p.wall_s,
              "reason": p.reason, **p.figures} for p in grader.phases]}, indent=1))
     else:

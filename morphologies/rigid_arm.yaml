@@ -48,13 +48,22 @@ wires:
       - {link: link1, pos: [-0.026, 0.012, -0.246]}
       - {link: link2, pos: [-0.011, 0.012, -0.122]}
 ee_mount: {link: link2, pos: [0, 0, -0.20], wire_slot: 3}
+# The tension QP's lower bound. A wire the motion shortens is wound in against its Wire Detach
+# Unit's and gearbox's friction: (0.5 + 0.0605·f) + 1.9 N at the paper's band, up to twice it
+# on a robot as built (dwd_sim/default_sim.yaml: 4.75 + 0.12·f N). At the motor-unit's 5 N the
+# wire then arrives with nothing: on robots 0-4 w_a and w_c went slack (true tension 0) for
+# 5-16 % of CONTROL (`dwd demo --as-built N --json`, health.rigid_arm.slack_share). 10 N
+# leaves 4 N at twice the paper's friction to wind the rotor in with.
+tension_limit_n: {min: 10.0, max: 450.0}
 calibration:
   method: joint_limit           # w_b pulls both joints onto their lower stops
   q0: {shoulder: -pi/4, elbow: -0.6}
   # w_b's moment arm at q0 is about 11 mm against 1.14 N m of gravity on the shoulder,
   # and the Wire Detach Units' friction works against it on the way down: `dwd check`
   # needs at least 142 N on w_b with w_a and w_c taut at 5 N; 160 N leaves a margin.
-  tension_n: {w_a: 5, w_b: 160, w_c: 5}
+  # w_a and w_c are wound in on the way: at 5 N they arrive slack at twice the paper's friction
+  # (the minimum tension's argument above), so they calibrate at the 10 N minimum.
+  tension_n: {w_a: 10, w_b: 160, w_c: 10}
   settle_s: 2.0
 control:
   # Gains as a closed-loop response: τ = M(q̂)(ω²e + 2ζω ė + ∫), M the arm's inertia with
