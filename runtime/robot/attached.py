@@ -37,8 +37,11 @@ class Settings:
     stall_speed: float = 0.05  # a closing has stalled below this fraction of the range per s
     stall_s: float = 0.3
     #: CALIBRATE → CONTROL: the tensions pass from the calibration's to the controller's over
-    #: this long (dropping 160 N to 20 N at once jerks the arm and unloads 2 mm of wire stretch)
-    blend_s: float = 0.3
+    #: this long (dropping 160 N to 20 N at once jerks the arm and unloads 2 mm of wire stretch).
+    #: In 0.3 s the rigid arm swings off its stops faster than a wire wound in at its minimum
+    #: can follow against twice the paper's friction: robot 0's w_a went slack (true tension 0)
+    #: for 0.4 s; over 1 s it stays taut (1.7 N at the least).
+    blend_s: float = 1.0
     #: A grasp closes in tension mode; without damping the rotor (about 4 kg through a 16 mm
     #: pulley) runs into the object and the impact is locked into the wire by the friction
     #: band (robot 0's parallel gripper stalled at 38 N for 30 N commanded: 0.3 mm of
