@@ -89,6 +89,13 @@ wires:
       - {link: unit6, pos: [0.025981, -0.015, 0]}
       - {link: unit7, pos: [0.025981, -0.015, 0]}
 ee_mount: {link: unit7, pos: [0, 0, -0.01], wire_slot: 3}
+# The residual limit from what the model error explains (issue 19, docs/safety.md): twice the
+# largest residual a healthy as-built robot (robots 0-4, friction up to twice the paper's)
+# showed where the monitor checks it, rounded up to 0.5 mm, never under 1 mm; measured with
+#   dwd demo --as-built N --json      (health.<module>.residual_mm.max, N = 0..4)
+# Largest healthy residual: 0.01 mm (three wires, three masters: only at the extension's
+# stop), so the 1 mm floor.
+safety: {max_residual_m: 0.001}
 calibration:
   method: gravity                # hangs straight under gravity at a light tension
   q0: {pitch: 0.0, yaw: 0.0, extension: 0.0}

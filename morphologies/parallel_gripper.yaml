@@ -31,6 +31,13 @@ wires:
       - {link: base, pos: [0.055, 0, -0.05]}    # bearing beyond the right jaw
       - {link: jaw_left, pos: [0, 0, 0]}        # anchor on the left jaw
 tension_limit_n: {min: 5.0, max: 120.0}
+# The residual limit from what the model error explains (issue 19, docs/safety.md): twice the
+# largest residual a healthy as-built robot (robots 0-4, friction up to twice the paper's)
+# showed where the monitor checks it, rounded up to 0.5 mm, never under 1 mm; measured with
+#   dwd demo --as-built N --json      (health.<module>.residual_mm.max, N = 0..4)
+# Largest healthy residual: 0.25 mm (robot 1; one wire, one master: only where q̂ sits
+# on a stop the as-built stop does not share), so the 1 mm floor.
+safety: {max_residual_m: 0.001}
 calibration:
   method: joint_limit           # the band holds the jaws fully open
   q0: {close: 0.0}

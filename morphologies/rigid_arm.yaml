@@ -55,6 +55,13 @@ ee_mount: {link: link2, pos: [0, 0, -0.20], wire_slot: 3}
 # 5-16 % of CONTROL (`dwd demo --as-built N --json`, health.rigid_arm.slack_share). 10 N
 # leaves 4 N at twice the paper's friction to wind the rotor in with.
 tension_limit_n: {min: 10.0, max: 450.0}
+# The residual limit from what the model error explains (issue 19, docs/safety.md): twice the
+# largest residual a healthy as-built robot (robots 0-4, friction up to twice the paper's)
+# showed where the monitor checks it, rounded up to 0.5 mm, never under 1 mm; measured with
+#   dwd demo --as-built N --json      (health.<module>.residual_mm.max, N = 0..4)
+# Largest healthy residual: 1.65 mm (robot 1; the range's corners on robot 0: 1.16 mm):
+# the routing points 1.5 mm off leave lengths no pose of the described arm explains.
+safety: {max_residual_m: 0.0035}
 calibration:
   method: joint_limit           # w_b pulls both joints onto their lower stops
   q0: {shoulder: -pi/4, elbow: -0.6}
