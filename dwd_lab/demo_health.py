@@ -20,6 +20,7 @@ from runtime.robot.states import State
 
 TENSION_EVERY = 5  # ticks between two reads of the true tensions (100 Hz at 500 Hz)
 SLACK_N = 0.5  # a wire under this true tension is slack (its length no longer tells the pose)
+SLACK_TIMES = 20  # the first this many slack samples' times are kept (where it happened)
 
 
 @dataclass
@@ -28,6 +29,7 @@ class ModuleHealth:
     tension_min_n: dict[str, float] = field(default_factory=dict)  # per wire, true tension
     tension_samples: int = 0
     slack_samples: dict[str, int] = field(default_factory=dict)
+    slack_at_s: dict[str, list[float]] = field(default_factory=dict)  # the first few, sim time
 
     def figures(self) -> dict[str, Any]:
         out: dict[str, Any] = {"checked_ticks": len(self.residual_m)}
@@ -40,6 +42,8 @@ class ModuleHealth:
             out["true_tension_min_n"] = {w: round(v, 2) for w, v in self.tension_min_n.items()}
             out["slack_share"] = {w: round(n / self.tension_samples, 4)
                                   for w, n in self.slack_samples.items()}
+            if any(self.slack_at_s.values()):
+                out["slack_at_s"] = {w: v for w, v in self.slack_at_s.items() if v}
         return out
 
 
@@ -75,6 +79,9 @@ class Health:
             for w, f in zip(t.names.wires, t.wire_tension_n.tolist(), strict=True):
                 h.tension_min_n[w] = min(h.tension_min_n.get(w, math.inf), float(f))
                 h.slack_samples[w] = h.slack_samples.get(w, 0) + (f < SLACK_N)
+                at = h.slack_at_s.setdefault(w, [])
+                if f < SLACK_N and len(at) < SLACK_TIMES:
+                    at.append(round(float(truth.time_s), 3))
 
     def figures(self) -> dict[str, Any]:
         return {name: h.figures() for name, h in self.modules.items()}

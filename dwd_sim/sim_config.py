@@ -21,11 +21,12 @@ from dwd_sim.as_built import AsBuiltSpec, parse_as_built
 from runtime.core.errors import ConfigError
 
 DEFAULT_FILE = Path(__file__).with_name("default_sim.yaml")
-# Not yet: on as-built robots the demo still fails a grade (robot 0 reads the 34 mm box as
-# 30.9 mm; robot 4's cylinder slips) and the safety limits are not yet derived from the
-# healthy residual (issue 19). Until then the default simulated robot is the description
-# itself, and `--as-built SEED` (or a sim config naming `as_built.seed`) builds one as built.
-AS_BUILT_BY_DEFAULT = False
+# The default simulated robot is one as built (issue 19): robot 0, or a run's `--seed` N's robot
+# N (`dwd run --bus sim`, the demo, the tests that close the loop), so that no figure we publish
+# is a matched-model one by accident. `dwd demo --as-built N` passes on robots 0-4 (docs/safety.md:
+# the limits from the healthy residual, the fault suite beside it). `--exact-model` (or
+# `as_built: none` in a sim config) is the description itself, for studies of the model.
+AS_BUILT_BY_DEFAULT = True
 
 
 @dataclass(frozen=True, slots=True)

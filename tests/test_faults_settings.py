@@ -59,7 +59,9 @@ def test_a_module_sets_its_own_thresholds_over_the_motor_units(module, tmp_path,
     assert (mine.max_residual_m, mine.estimator_ticks, mine.missing_reply_ticks) == (
         0.012, 7, 4)
     shipped = BodyParams.from_params(manifest["params"], manifest["kind"])
-    assert settings_from(dict(shipped.safety), unit.safety).max_residual_m == 0.002
+    own = load(MORPHOLOGIES / f"{module}.yaml").safety  # the shipped module's own limits win
+    assert settings_from(dict(shipped.safety), unit.safety).max_residual_m == dict(own).get(
+        "max_residual_m", 0.002)
 
 
 @pytest.mark.parametrize(("extra", "words"), [
