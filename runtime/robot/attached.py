@@ -25,6 +25,7 @@ from runtime.motors.config import MotorUnitConfig
 from runtime.motors.events import FREE, MotorCommand, MotorFeedback
 from runtime.robot.calibration import CalibrateSettings, Calibrating
 from runtime.robot.engagement import Attaching, AttachSettings
+from runtime.robot.grasp import GraspWatch
 from runtime.robot.states import Request, State, next_state, refusal
 
 
@@ -48,29 +49,6 @@ class Settings:
     #: stretch the estimator does not see, 0.6 mm of jaw width). The motor's own Kd about zero
     #: speed slows the closing to a creep (a few rad/s) and leaves the stall's tension alone.
     grasp_kd_nm_s_rad: float = 0.1
-
-
-class GraspWatch:
-    """Notices when a closing end-effector stops moving: it holds something (or is closed)."""
-
-    __slots__ = ("_since", "_speed", "reported", "t0_s")
-
-    def __init__(self, t0_s: float, speed: np.ndarray) -> None:
-        self.t0_s, self._speed, self._since, self.reported = t0_s, speed, None, False
-
-    def update(self, t_s: float, dq_hat: np.ndarray, hold_s: float) -> bool:
-        """True once, when q̂ has been still for `hold_s` (after a first moment of motion)."""
-        if self.reported or t_s - self.t0_s < 0.2:
-            return False
-        if bool(np.all(np.abs(dq_hat) < self._speed)):
-            if self._since is None:
-                self._since = t_s
-            elif t_s - self._since >= hold_s:
-                self.reported = True
-                return True
-        else:
-            self._since = None
-        return False
 
 
 class AttachedModule:
