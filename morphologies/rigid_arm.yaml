@@ -59,9 +59,10 @@ tension_limit_n: {min: 10.0, max: 450.0}
 # largest residual a healthy as-built robot (robots 0-4, friction up to twice the paper's)
 # showed where the monitor checks it, rounded up to 0.5 mm, never under 1 mm; measured with
 #   dwd demo --as-built N --json      (health.<module>.residual_mm.max, N = 0..4)
-# Largest healthy residual: 1.65 mm (robot 1; the range's corners on robot 0: 1.16 mm):
-# the routing points 1.5 mm off leave lengths no pose of the described arm explains.
-safety: {max_residual_m: 0.0035}
+# Largest healthy residual: 2.34 mm (robot 4; robots 0-3 1.46-1.90 mm, the range's corners
+# 1.16 mm on robot 0): the routing points 1.5 mm off leave lengths no pose of the described
+# arm explains. Twice that, rounded up: 5 mm, the motor-unit's default, now argued.
+safety: {max_residual_m: 0.005}
 calibration:
   method: joint_limit           # w_b pulls both joints onto their lower stops
   q0: {shoulder: -pi/4, elbow: -0.6}
