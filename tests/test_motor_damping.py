@@ -62,7 +62,9 @@ def test_the_set_point_is_the_speed_the_motors_then_turn_at(arm):
 
 
 @pytest.mark.parametrize("ee", END_EFFECTORS)
-def test_tension_mode_sends_the_tension_alone(ee):
+def test_a_grasp_sends_the_tension_damped_about_zero_speed(ee):
+    """Tension mode plans no motion (velocity 0); a grasp's motor damps about standing still
+    (`grasp_kd_nm_s_rad`), so the closing creeps onto the object instead of ramming it."""
     with open_session(RunOptions(bus="sim", generated=GENERATED), []) as s:
         _ready(s, ARMS[0])
         _ready(s, ee)
@@ -70,7 +72,8 @@ def test_tension_mode_sends_the_tension_alone(ee):
         execute(s, f"grasp {ee} {float(e.wiring.f_min_n[0]) + 10.0}")
         s.advance(0.2)
         c = s.robot.commands[e.wiring.motor_index[0]]
-        assert (c.velocity_rad_s, c.kd_nm_s_rad) == (0.0, 0.0)
+        assert (c.velocity_rad_s, c.kd_nm_s_rad) == (0.0, e.settings.grasp_kd_nm_s_rad)
+        assert e.settings.grasp_kd_nm_s_rad > 0
 
 
 def test_retune_refuses_a_kd_beyond_the_motors_range(compiled):
