@@ -44,6 +44,13 @@ def test_the_whole_scenario_passes_every_phase(tmp_path):
         (figures,) = [v for v in p.values() if isinstance(v, dict)]
         assert figures["rmse_q_vs_qhat_rad"] < 0.087  # better than the paper's estimate
     assert all(p["sim_s"] > 0 and p["wall_s"] > 0 for p in phases)
+    # the default robot is as built (robot 0); its healthy residual is what each module's limit
+    # was derived from, twice over at least (docs/safety.md)
+    assert out["as_built"] is None  # the default: dwd_sim's AS_BUILT_BY_DEFAULT, robot 0
+    for name, h in out["health"].items():
+        manifest = json.loads((GENERATED / name / "manifest.json").read_text())
+        limit_mm = 1000 * manifest["params"].get("safety", {}).get("max_residual_m", 0.005)
+        assert 0 <= h["residual_mm"]["max"] <= limit_mm / 2, (name, h["residual_mm"], limit_mm)
     # the recording holds the graded table, the phases as a timeline, and says so
     (doc,) = [v for _, v in read_components(rrd, "/documents/demo", "TextDocument:text")]
     table = doc[0]
