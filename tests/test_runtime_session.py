@@ -64,7 +64,7 @@ def test_an_end_effector_is_driven_through_the_arms_bowden_slot(ee, session):
     assert e.wiring.motor_index == (motor,)
     tension = float(e.wiring.f_min_n[0]) + 10.0
     execute(session, f"grasp {ee} {tension}")
-    session.advance(0.5)
+    session.advance(e.settings.blend_s + 0.2)  # past CALIBRATE -> CONTROL's blend of tensions
     sign, r = e.wiring.sign[0], e.wiring.radius_m
     assert session.robot.commands[motor].torque_nm == pytest.approx(sign * r * tension)
     assert motor not in a.wiring.motor_index
