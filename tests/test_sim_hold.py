@@ -50,7 +50,11 @@ def _hold_tensions(bench: measure.Bench, module: str) -> np.ndarray:
 @pytest.mark.parametrize("module,arm", [pytest.param(m, a, id=f"{m}-on-{a}" if a else m)
                                         for m, a in CASES])
 def test_a_calibration_hold_is_still(generated, module, arm):
-    bench = measure.Bench(SimConfig.load(), generated, module, arm=arm)
+    # The description's plant (--exact-model): this studies how the engine integrates a held
+    # wire. As built, a 5 N hold through two Wire Detach Units at twice the paper's friction
+    # may rest anywhere in its ±6 N band, slack included (robot 0's three-finger gripper on
+    # the continuum arm: docs/safety.md)
+    bench = measure.Bench(SimConfig.load(None, "none"), generated, module, arm=arm)
     bench.plant.engage_all()
     tension = _hold_tensions(bench, module)
     held = np.nonzero(tension > 0)[0]
