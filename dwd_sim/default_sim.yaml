@@ -96,8 +96,8 @@ as_built:                     # the robot as built (dwd_sim/as_built.py): the pl
                               # fixed by the seed; the estimator knows none of it. `--as-built SEED` picks
                               # another robot; `--exact-model` (or `as_built: none`) is the description
                               # itself, for studies only: no published figure is a matched-model one.
-  seed: 0                     # the default robot (a run's --seed N builds robot N; dwd_sim/sim_config.py
-                              #     AS_BUILT_BY_DEFAULT)
+  seed: 0                     # the default robot once robots are as built by default (not yet: see
+                              #     dwd_sim/sim_config.py AS_BUILT_BY_DEFAULT)
   routing_point_m: 0.0015     # [C] how far each routing point lies off its place, the winding point (the
                               #     wire's first point, at the detacher) too: a printed part's hole ±0.3 mm,
                               #     and the wire bears on either side of its 2-3 mm guide hole or relay pulley

@@ -21,12 +21,14 @@ from dwd_sim.as_built import AsBuiltSpec, parse_as_built
 from runtime.core.errors import ConfigError
 
 DEFAULT_FILE = Path(__file__).with_name("default_sim.yaml")
-# The default simulated robot is one as built (issue 19): robot 0, or a run's `--seed` N's robot
-# N (`dwd run --bus sim`, the demo, the tests that close the loop), so that no figure we publish
-# is a matched-model one by accident. `dwd demo --as-built N` passes on robots 0-4 (docs/safety.md:
-# the limits from the healthy residual, the fault suite beside it). `--exact-model` (or
-# `as_built: none` in a sim config) is the description itself, for studies of the model.
-AS_BUILT_BY_DEFAULT = True
+# Not yet (issue 19): `dwd demo --as-built N` passes on robots 0-4 and the residual limits are
+# derived from the healthy residual (docs/safety.md), but on robot 0 the fault suite's
+# `saturation` scenario is not answered (no warning within 2 s; the exact model answers it),
+# and the fault suite must catch on the default robot what it catches today. Until that is
+# resolved the default simulated robot is the description itself; `--as-built SEED` (or a sim
+# config naming `as_built.seed`) builds one as built, and with this True a run's `--seed N`
+# builds robot N (robot 0 by default).
+AS_BUILT_BY_DEFAULT = False
 
 
 @dataclass(frozen=True, slots=True)

@@ -44,9 +44,9 @@ def test_the_whole_scenario_passes_every_phase(tmp_path):
         (figures,) = [v for v in p.values() if isinstance(v, dict)]
         assert figures["rmse_q_vs_qhat_rad"] < 0.087  # better than the paper's estimate
     assert all(p["sim_s"] > 0 and p["wall_s"] > 0 for p in phases)
-    # the default robot is as built (robot 0); its healthy residual is what each module's limit
-    # was derived from, twice over at least (docs/safety.md)
-    assert out["as_built"] is None  # the default: dwd_sim's AS_BUILT_BY_DEFAULT, robot 0
+    # each module's limit was derived as twice the largest healthy residual of robots 0-4 as
+    # built (docs/safety.md): the default robot uses at most half of it
+    assert out["as_built"] is None  # the default robot (dwd_sim's AS_BUILT_BY_DEFAULT)
     for name, h in out["health"].items():
         manifest = json.loads((GENERATED / name / "manifest.json").read_text())
         limit_mm = 1000 * manifest["params"].get("safety", {}).get("max_residual_m", 0.005)
