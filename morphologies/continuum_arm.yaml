@@ -93,7 +93,7 @@ ee_mount: {link: unit7, pos: [0, 0, -0.01], wire_slot: 3}
 # largest residual a healthy as-built robot (robots 0-4, friction up to twice the paper's)
 # showed where the monitor checks it, rounded up to 0.5 mm, never under 1 mm; measured with
 #   dwd demo --as-built N --json      (health.<module>.residual_mm.max, N = 0..4)
-# Largest healthy residual: 0.01 mm (three wires, three masters: only at the extension's
+# Largest healthy residual: 0.03 mm (robot 0; three wires, three masters: only at the extension's
 # stop), so the 1 mm floor.
 safety: {max_residual_m: 0.001}
 calibration:

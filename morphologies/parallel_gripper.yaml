@@ -35,7 +35,7 @@ tension_limit_n: {min: 5.0, max: 120.0}
 # largest residual a healthy as-built robot (robots 0-4, friction up to twice the paper's)
 # showed where the monitor checks it, rounded up to 0.5 mm, never under 1 mm; measured with
 #   dwd demo --as-built N --json      (health.<module>.residual_mm.max, N = 0..4)
-# Largest healthy residual: 0.25 mm (robot 1; one wire, one master: only where q̂ sits
+# Largest healthy residual: 0.25 mm (robot 4; one wire, one master: only where q̂ sits
 # on a stop the as-built stop does not share), so the 1 mm floor.
 safety: {max_residual_m: 0.001}
 calibration:
