@@ -21,10 +21,13 @@ from dwd_sim.as_built import AsBuiltSpec, parse_as_built
 from runtime.core.errors import ConfigError
 
 DEFAULT_FILE = Path(__file__).with_name("default_sim.yaml")
-# Not yet: on as-built robots the demo still fails a grade (robot 0 reads the 34 mm box as
-# 30.9 mm; robot 4's cylinder slips) and the safety limits are not yet derived from the
-# healthy residual (issue 19). Until then the default simulated robot is the description
-# itself, and `--as-built SEED` (or a sim config naming `as_built.seed`) builds one as built.
+# Not yet (issue 19): `dwd demo --as-built N` passes on robots 0-4 and the residual limits are
+# derived from the healthy residual (docs/safety.md), but on robot 0 the fault suite's
+# `saturation` scenario is not answered (no warning within 2 s; the exact model answers it),
+# and the fault suite must catch on the default robot what it catches today. Until that is
+# resolved the default simulated robot is the description itself; `--as-built SEED` (or a sim
+# config naming `as_built.seed`) builds one as built, and with this True a run's `--seed N`
+# builds robot N (robot 0 by default).
 AS_BUILT_BY_DEFAULT = False
 
 

@@ -45,6 +45,13 @@ def test_the_whole_scenario_passes_every_phase(tmp_path):
         (figures,) = [v for v in p.values() if isinstance(v, dict)]
         assert figures["rmse_q_vs_qhat_rad"] < 0.087  # better than the paper's estimate
     assert all(p["sim_s"] > 0 and p["wall_s"] > 0 for p in phases)
+    # each module's limit was derived as twice the largest healthy residual of robots 0-4 as
+    # built (docs/safety.md): the default robot uses at most half of it
+    assert out["as_built"] is None  # the default robot (dwd_sim's AS_BUILT_BY_DEFAULT)
+    for name, h in out["health"].items():
+        manifest = json.loads((GENERATED / name / "manifest.json").read_text())
+        limit_mm = 1000 * manifest["params"].get("safety", {}).get("max_residual_m", 0.005)
+        assert 0 <= h["residual_mm"]["max"] <= limit_mm / 2, (name, h["residual_mm"], limit_mm)
     # the recording holds the graded table, the phases as a timeline, and says so
     (doc,) = [v for _, v in read_components(rrd, "/documents/demo", "TextDocument:text")]
     table = doc[0]

@@ -61,13 +61,16 @@ def _move_and_watch(s, m, kd: float) -> None:
 
 
 @pytest.mark.parametrize("ee", END_EFFECTORS)
-def test_tension_mode_sends_the_tension_alone(ee, shared_robot):
+def test_a_grasp_sends_the_tension_damped_about_zero_speed(ee, shared_robot):
+    """Tension mode plans no motion (velocity 0); a grasp's motor damps about standing still
+    (`grasp_kd_nm_s_rad`), so the closing creeps onto the object instead of ramming it."""
     s = shared_robot.ready(ARMS[0], ee)
     e = s.robot.get(ee)
     execute(s, f"grasp {ee} {float(e.wiring.f_min_n[0]) + 10.0}")
     s.advance(0.2)
     c = s.robot.commands[e.wiring.motor_index[0]]
-    assert (c.velocity_rad_s, c.kd_nm_s_rad) == (0.0, 0.0)
+    assert (c.velocity_rad_s, c.kd_nm_s_rad) == (0.0, e.settings.grasp_kd_nm_s_rad)
+    assert e.settings.grasp_kd_nm_s_rad > 0
 
 
 def test_retune_refuses_a_kd_beyond_the_motors_range(compiled):

@@ -142,8 +142,9 @@ def test_the_robot_is_fixed_by_its_seed_and_reported():
 
 
 def test_the_default_robot_is_the_exact_model_until_as_built_is_the_default():
-    """Not yet as built by default (dwd_sim/sim_config.py AS_BUILT_BY_DEFAULT): a run's seed
-    alone builds the description itself; --as-built SEED builds that robot."""
+    """Not yet as built by default (dwd_sim/sim_config.py AS_BUILT_BY_DEFAULT: the fault
+    suite's saturation scenario on robot 0): a run's seed alone builds the description;
+    --as-built SEED builds that robot."""
     from dwd_sim import sim_config
 
     assert sim_config.AS_BUILT_BY_DEFAULT is False

@@ -25,6 +25,7 @@ from runtime.motors.config import MotorUnitConfig
 from runtime.motors.events import FREE, MotorCommand, MotorFeedback
 from runtime.robot.calibration import CalibrateSettings, Calibrating
 from runtime.robot.engagement import Attaching, AttachSettings
+from runtime.robot.grasp import GraspWatch
 from runtime.robot.states import Request, State, next_state, refusal
 
 
@@ -37,31 +38,17 @@ class Settings:
     stall_speed: float = 0.05  # a closing has stalled below this fraction of the range per s
     stall_s: float = 0.3
     #: CALIBRATE → CONTROL: the tensions pass from the calibration's to the controller's over
-    #: this long (dropping 160 N to 20 N at once jerks the arm and unloads 2 mm of wire stretch)
-    blend_s: float = 0.3
-
-
-class GraspWatch:
-    """Notices when a closing end-effector stops moving: it holds something (or is closed)."""
-
-    __slots__ = ("_since", "_speed", "reported", "t0_s")
-
-    def __init__(self, t0_s: float, speed: np.ndarray) -> None:
-        self.t0_s, self._speed, self._since, self.reported = t0_s, speed, None, False
-
-    def update(self, t_s: float, dq_hat: np.ndarray, hold_s: float) -> bool:
-        """True once, when q̂ has been still for `hold_s` (after a first moment of motion)."""
-        if self.reported or t_s - self.t0_s < 0.2:
-            return False
-        if bool(np.all(np.abs(dq_hat) < self._speed)):
-            if self._since is None:
-                self._since = t_s
-            elif t_s - self._since >= hold_s:
-                self.reported = True
-                return True
-        else:
-            self._since = None
-        return False
+    #: this long (dropping 160 N to 20 N at once jerks the arm and unloads 2 mm of wire stretch).
+    #: In 0.3 s the rigid arm swings off its stops faster than a wire wound in at its minimum
+    #: can follow against twice the paper's friction: robot 0's w_a went slack (true tension 0)
+    #: for 0.4 s; over 1 s it stays taut (1.7 N at the least).
+    blend_s: float = 1.0
+    #: A grasp closes in tension mode; without damping the rotor (about 4 kg through a 16 mm
+    #: pulley) runs into the object and the impact is locked into the wire by the friction
+    #: band (robot 0's parallel gripper stalled at 38 N for 30 N commanded: 0.3 mm of
+    #: stretch the estimator does not see, 0.6 mm of jaw width). The motor's own Kd about zero
+    #: speed slows the closing to a creep (a few rad/s) and leaves the stall's tension alone.
+    grasp_kd_nm_s_rad: float = 0.1
 
 
 class AttachedModule:
@@ -320,8 +307,10 @@ class AttachedModule:
         if self._t_s < self._blend_until:
             torques = self._blend(out.f_ref_n.tolist())
         # the MIT command: the torque, and the motor's own damping about the planned speed
-        for i, (t, v, kd) in enumerate(zip(torques, out.omega_ref.tolist(), out.kd_ref.tolist(),
-                                           strict=True)):
+        kds = out.kd_ref.tolist()
+        if self.grasp is not None:  # a grasp: tension mode, damped about zero speed
+            kds = [self.settings.grasp_kd_nm_s_rad] * len(kds)
+        for i, (t, v, kd) in enumerate(zip(torques, out.omega_ref.tolist(), kds, strict=True)):
             self.commands[i] = MotorCommand(t, v, kd)
 
     def _blend(self, f_ref: list[float]) -> list[float]:
