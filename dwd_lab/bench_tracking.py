@@ -59,6 +59,9 @@ def _arguments() -> argparse.ArgumentParser:
     ap.add_argument("--estimator", choices=ESTIMATORS, default="declared",
                     help="the estimator's model terms: as the description declares them "
                          "(default), stiff wires, or with wire stretch / radius growth")
+    ap.add_argument("--identify", action="store_true",
+                    help="identify each arm after calibrating (`identify <arm>`: its wires' EA "
+                         "and friction; docs/identification.md), where it applies")
     ap.add_argument("--hold", type=float, default=0.5, help="hold time per target (s)")
     ap.add_argument("--steps", type=int, default=15, help="grid steps per joint (paper: 15)")
     ap.add_argument("--continuum", type=int, default=50, help="random continuum-arm targets "
@@ -90,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--study runs one robot; give one --as-built seed")
     base = {"generated": str(args.generated), "seed": args.seed, "steps": args.steps,
             "hold": args.hold, "random": args.continuum, "estimator": args.estimator,
+            "identify": args.identify,
             "sim_config": args.sim_config, "series": args.plot is not None}
     try:
         if args.study:
@@ -231,6 +235,8 @@ def _print(run: dict) -> None:
     print(f"  each target: a {mv['profile']}, {mv['duration_s']['min']:g}-"
           f"{mv['duration_s']['max']:g} s (mean {mv['duration_s']['mean']:g} s), then held "
           f"{run['hold_s']:g} s; {run['sim_s']:g} s simulated, {run['wall_s']:g} s wall")
+    if run.get("identified"):
+        print("  " + run["identified"].replace("\n", "\n  "))
     pm = run.get("paper_measure")
     if pm:
         print("  the paper's measure: the target against q and q̂ in the control state, RMSE "

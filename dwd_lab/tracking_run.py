@@ -16,7 +16,7 @@ import numpy as np
 
 from dwd_lab.tracking import GRID_ORDER, TrackingLog, grid_targets
 from runtime.control.trajectory import PEAK_SPEED_FACTOR
-from runtime.core.errors import ConfigError, DwdError
+from runtime.core.errors import ConfigError, DwdError, RefusedCommand
 from runtime.operator.commands import execute
 from runtime.robot.states import State
 from runtime.session.opening import RunOptions, open_session
@@ -45,27 +45,37 @@ def estimator_model(body: Any, which: str) -> dict | None:
     return out
 
 
-def _ready(s: Any, arm: str, estimator: str) -> Any:
+def _ready(s: Any, arm: str, estimator: str, identify: bool = False) -> tuple[Any, str | None]:
+    """The arm in CONTROL; with `identify`, identified after calibrating (`identify <arm>`):
+    returns the module and what identify said (None: not asked)."""
     for line in (f"attach {arm}", f"wait engaged {arm} 60"):
         execute(s, line)
     m = s.robot.get(arm)
     model = estimator_model(m.body, estimator)
     if model is not None:  # before calibrating: l0 depends on it
         s.at_boundary(lambda: m.control.set_estimator_model(**model))
-    for line in (f"calibrate {arm}", f"wait settled {arm} 15", f"control {arm}"):
+    for line in (f"calibrate {arm}", f"wait settled {arm} 15"):
         execute(s, line)
-    return m
+    said = None
+    if identify:
+        try:
+            said = execute(s, f"identify {arm}")
+        except RefusedCommand as exc:  # a module it does not apply to: run on the description
+            said = f"refused: {exc}"
+    execute(s, f"control {arm}")
+    return m, said
 
 
 def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random: int,
-                hold_s: float, keep_series: bool, estimator: str = "declared") -> dict:
+                hold_s: float, keep_series: bool, estimator: str = "declared",
+                identify: bool = False) -> dict:
     """Visit the targets (or `n_random` seeded ones) and measure against the truth."""
     wall0 = time.perf_counter()
     every = max(1, round(opts.rate_hz / SAMPLE_HZ))
     with open_session(opts, []) as s:
         if s.world is None:
             raise DwdError("dwd bench tracking needs the simulator (it reads the truth)")
-        m = _ready(s, arm, estimator)
+        m, identified = _ready(s, arm, estimator, identify)
         rev = np.array([x.type == "revolute" for x in m.body.masters])
         log = TrackingLog(int(rev.sum()))
         log.keep_series = keep_series
@@ -111,7 +121,7 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
     out = {"module": arm, "rate_hz": opts.rate_hz, "seed": opts.seed,
            "sim_config": None if opts.sim_config is None else str(opts.sim_config),
            "as_built": "exact model" if robot is None else robot,
-           "estimator": estimator, "targets": len(targets),
+           "estimator": estimator, "identified": identified, "targets": len(targets),
            "order": GRID_ORDER.format(n=round(np.sqrt(len(targets)))) if n_random == 0
            else f"{n_random} random targets, uniform in the middle 80 % of every range "
                 f"(seed {opts.seed})",
@@ -145,9 +155,9 @@ def run_job(job: dict) -> dict:
     if job["arm"] == RIGID:
         targets = grid(opts, job["steps"])
         return run_targets(opts, RIGID, targets, 0, job["hold"], job["series"],
-                           job["estimator"])
+                           job["estimator"], job.get("identify", False))
     return run_targets(opts, job["arm"], None, job["random"], job["hold"], False,
-                       job["estimator"])
+                       job["estimator"], job.get("identify", False))
 
 
 def guarded_job(job: dict) -> dict:

@@ -92,6 +92,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from dwd_lab.bench_faults import main as bench_faults
 
         return bench_faults(rest)
+    if args.what == "identify":
+        from dwd_lab.bench_identify import main as bench_identify
+
+        return bench_identify(rest)
     if args.what == "soak":
         from dwd_lab.bench_soak import main as bench_soak
 
@@ -163,10 +167,11 @@ def parser() -> argparse.ArgumentParser:
         help="benchmarks: compute (generated step vs CasADi VM), bus (one CAN tick), "
         "sim (simulator real-time factor), loop (the real-time control loop), tracking (the "
         "paper's 225-target experiment against the simulator's truth), faults (every fault "
-        "reaction on the simulator), soak (the demo looped under random faults)",
+        "reaction on the simulator), soak (the demo looped under random faults), identify (what "
+        "`identify` recovers of as-built robots)",
     )
     b.add_argument("what", choices=("compute", "bus", "sim", "loop", "tracking", "faults",
-                                    "soak"))
+                                    "soak", "identify"))
     b.add_argument("rest", nargs=argparse.REMAINDER, help="options of that benchmark (--json, …)")
     b.set_defaults(func=cmd_bench)
     r = sub.add_parser("run", help="the operator's console (or --script FILE): attach, "

@@ -137,19 +137,27 @@ def attachable_now(s: Session) -> list[str]:
     return [n for n, kind in s.catalog.kinds().items() if kind in want and n not in on]
 
 
-@command("attach [<module>]", "load the module's library and start ATTACH (turn its motors "
-         "until every feature engages); without a name, the only module that can go on now",
-         "attach rigid_arm", "attach")
+@command("attach [<module>] [--instance <id>]", "load the module's library and start ATTACH "
+         "(turn its motors until every feature engages); without a name, the only module that "
+         "can go on now; --instance: this physical module's id, whose identification (see "
+         "identify) the estimator then uses", "attach rigid_arm --instance arm-07", "attach")
 def do_attach(s: Session, args: list[str]) -> str:
+    instance = None
+    if "--instance" in args:
+        k = args.index("--instance")
+        if k + 1 >= len(args):
+            raise WrongArgs("--instance needs the module's id")
+        instance = args[k + 1]
+        args = args[:k] + args[k + 2:]
     if len(args) > 1:
         raise WrongArgs
     if args:
-        return s.attach(args[0])
+        return s.attach(args[0], instance)
     can = attachable_now(s)
     if len(can) != 1:
         raise WrongArgs(f"name one of {', '.join(can)}" if can else
                         "nothing more can go on: detach a module first")
-    return s.attach(can[0]) + f" ({can[0]}: the only module that can go on now)"
+    return s.attach(can[0], instance) + f" ({can[0]}: the only module that can go on now)"
 
 
 @command("detach [<module>]", "FREE (zero tension), then unload it; an end-effector comes off "
@@ -219,7 +227,11 @@ def do_free(s: Session, args: list[str]) -> str:
 
 
 # the motion commands and wait, in the table after the states' (help lists them so)
-from runtime.operator import commands_motion, commands_wait  # noqa: E402, F401
+from runtime.operator import (  # noqa: E402, F401
+    commands_identify,
+    commands_motion,
+    commands_wait,
+)
 
 
 @command("phase <title...>", "mark the start of a phase of a session (logs, the demo's table)",

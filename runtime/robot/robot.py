@@ -19,6 +19,7 @@ from runtime.model.wiring import resolve_wiring
 from runtime.motors.config import MotorUnitConfig
 from runtime.motors.events import FREE, MotorCommand, MotorFeedback
 from runtime.robot.attached import AttachedModule, Settings
+from runtime.robot.excitation import Excitation
 from runtime.robot.states import Request, State
 
 
@@ -33,6 +34,8 @@ class Robot:
         self.arm: AttachedModule | None = None
         self.ee: AttachedModule | None = None
         self.commands: list[MotorCommand] = [FREE] * len(unit.motors)
+        #: identification under way, by module: its tensions replace the calibration's hold
+        self.excitations: dict[str, Excitation] = {}
 
     @property
     def modules(self) -> tuple[AttachedModule, ...]:
@@ -106,7 +109,26 @@ class Robot:
         for m in (self.arm, self.ee):
             if m is not None:
                 m.tick(t_s, dt_s, feedback, notes)
+                if self.excitations:
+                    self._excite(m, t_s, feedback)
                 self.scatter(m)
+
+    def _excite(self, m: AttachedModule, t_s: float, feedback: Sequence[MotorFeedback]) -> None:
+        """A module under identification: record its motors, set the excitation's tensions.
+        Any state change (a fault, the operator) ends it: only a held calibration is excited."""
+        x = self.excitations.get(m.name)
+        if x is None:
+            return
+        if not (m.state is State.CALIBRATE and m.calibrated) or x.done(t_s):
+            x.finished = True
+            del self.excitations[m.name]
+            return
+        x.record(t_s, feedback)
+        f = x.tension(t_s)
+        w = m.wiring
+        m.commands[:] = [MotorCommand(float(s * w.radius_m * v)) for s, v in zip(w.sign, f,
+                                                                              strict=True)]
+        m.control.sent(f)
 
     def scatter(self, m: AttachedModule) -> None:
         """Write a module's commands to its motors (and an arm's Bowden motor while bare)."""

@@ -49,6 +49,7 @@ class RunOptions:
     record: Path | None = None  # the session's .rrd (None: not recorded)
     as_built: int | str | None = None  # simulated robot: a seed, "none" (exact), None (config's)
     record_hz: float = DEFAULT_RECORD_HZ  # at most this many rows a second in the .rrd
+    identified: Path = Path("identified")  # identified module instances (`identify`)
 
     @property
     def record_every(self) -> int:
@@ -75,6 +76,9 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
     add_as_built_arguments(ap)
     ap.add_argument("--generated", type=Path, default=Path("generated"),
                     help="generated modules folder (default: generated)")
+    ap.add_argument("--identified", type=Path, default=Path("identified"), metavar="DIR",
+                    help="where `identify` keeps each module instance's fit and `attach "
+                         "--instance` reads it (default: identified)")
     rec = ap.add_mutually_exclusive_group()
     rec.add_argument("--record", type=Path, metavar="FILE.rrd",
                      help="record the session there (default: a new logs/session-<time>.rrd)")
@@ -123,7 +127,8 @@ def options_from(args: argparse.Namespace) -> RunOptions:
         raise ConfigError(f"--record-hz {args.record_hz:g}: give a rate > 0 Hz")
     return RunOptions(args.bus, float(args.rate), args.can_log, args.sim_config,
                       args.generated, args.seed, record,
-                      record_hz=float(args.record_hz), as_built=as_built_from(args, sim))
+                      record_hz=float(args.record_hz), as_built=as_built_from(args, sim),
+                      identified=args.identified)
 
 
 @contextlib.contextmanager
@@ -164,7 +169,8 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
         stack.callback(driver.close)
         robot = Robot(unit, period, settings)
         session = Session(bus, driver, robot, catalog, sinks, rate_hz=opts.rate_hz,
-                          realtime=opts.bus not in LOCKSTEP_BUSES, seed=opts.seed)
+                          realtime=opts.bus not in LOCKSTEP_BUSES, seed=opts.seed,
+                          identified=opts.identified)
         if rec is not None:
             context = run_properties(seed=opts.seed, rate_hz=opts.rate_hz, bus=opts.bus,
                                      realtime=session.loop.realtime,

@@ -19,6 +19,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
@@ -28,6 +29,8 @@ from runtime.core.notes import Level, Note, NoteSink, Repeats
 from runtime.model.catalog import Catalog
 from runtime.model.module import CompiledModule
 from runtime.motors.driver import MotorUnitDriver
+from runtime.robot import identification
+from runtime.robot.identification import Identification
 from runtime.robot.robot import Robot
 from runtime.robot.safety import SafetyMonitor
 from runtime.robot.states import Request, State
@@ -41,8 +44,10 @@ class Session:
     """Everything `dwd run` runs, with one safe way in (`at_boundary`) and one way out (`close`)."""
 
     def __init__(self, bus: Any, driver: MotorUnitDriver, robot: Robot, catalog: Catalog,
-                 sinks: list[NoteSink], *, rate_hz: float, realtime: bool, seed: int = 0) -> None:
+                 sinks: list[NoteSink], *, rate_hz: float, realtime: bool, seed: int = 0,
+                 identified: Path = Path("identified")) -> None:
         self.bus, self.driver, self.robot, self.catalog = bus, driver, robot, catalog
+        self.identified = identified  # the folder of identified module instances
         self.world = getattr(bus, "world", None)  # the simulated world's hands, if simulated
         self.sinks = sinks
         self.loop = ControlLoop(driver, robot, rate_hz, realtime=realtime, notes=self.note,
@@ -68,6 +73,11 @@ class Session:
 
     def say(self, module: str, kind: str, text: str, level: Level = Level.INFO) -> None:
         self.note(Note(self.loop.t_s, module, kind, text, level))
+
+    def record_properties(self, name: str, values: dict[str, Any]) -> None:
+        """A property of the session's recording (when it is recorded), e.g. an identification."""
+        if self.recording is not None:
+            self.recording.rec.properties(name, values)
 
     # ------------------------------------------------------------------ running the loop
 
@@ -180,8 +190,11 @@ class Session:
 
     # ------------------------------------------------------------------ attach and detach
 
-    def attach(self, name: str) -> str:
-        """Load `name` now, put it on the robot (and in the simulated world) and start ATTACH."""
+    def attach(self, name: str, instance: str | None = None) -> str:
+        """Load `name` now, put it on the robot (and in the simulated world) and start ATTACH.
+
+        `instance`: the physical module's id; its identification (`identify`), when stored,
+        goes into the estimator before it calibrates."""
         attached = self.at_boundary(lambda: next(
             (m for m in self.robot.modules if m.name == name), None))
         if attached is not None:  # on already: a new ATTACH from FREE (e.g. after a timeout)
@@ -189,11 +202,12 @@ class Session:
             return f"{name}: ATTACH again"
         module = self.catalog.load(name)  # file I/O and dlopen: not at a tick boundary
         try:
+            ident = None if instance is None else self._identification(module, instance)
             self.at_boundary(lambda: self.robot.check_attach(module))
             if self.world is not None:
                 self.world.attach(name)  # the operator's hands push it on
             try:
-                self.at_boundary(lambda: self._insert(module))
+                self.at_boundary(lambda: self._insert(module, ident))
             except BaseException:
                 if self.world is not None:
                     self.world.detach(name)
@@ -201,12 +215,26 @@ class Session:
         except BaseException:
             module.close()
             raise
-        return f"{name}: attached ({module.kind}); ATTACH: turning its motors to engage"
+        said = "" if instance is None else (
+            f"; identification {instance} used" if ident is not None else
+            f"; no identification of {instance} yet (the description's values)")
+        return f"{name}: attached ({module.kind}){said}; ATTACH: turning its motors to engage"
 
-    def _insert(self, module: CompiledModule) -> None:
+    def _identification(self, module: CompiledModule, instance: str) -> Identification | None:
+        path = identification.stored_path(self.identified, module.name, instance)
+        if not path.is_file():
+            return None
+        return Identification.load(path, module.body, module.name)
+
+    def _insert(self, module: CompiledModule, ident: Identification | None = None) -> None:
         m = self.robot.attach(module)
         self.say(m.name, "attached", f"{m.name}: loaded {module.manifest['library']} "
                  f"(motors {', '.join(m.motor_names)})")
+        if ident is not None:
+            identification.apply(m.control, ident)
+            self.say(m.name, "identified", f"{m.name}: using identification {ident.instance} "
+                     f"(EA {', '.join(f'{w.name} {w.ea_n:.0f} N' for w in ident.wires)})")
+            self.record_properties(f"identification/{m.name}", ident.properties())
         m.request(Request.ATTACH, self.loop.t_s, self.note)
 
     def detach(self, name: str) -> str:

@@ -1,0 +1,232 @@
+"""A module's identified values: fitted from an excitation, used by the estimator, stored.
+
+What is fitted (`runtime.robot.ident_fit`, per wire, from its motor's angle and
+torque only): the wire's compliance over the free length the estimator models,
+reported as its EA, and its friction band a + b·T. The estimator uses the EA
+(`compliance` = 1/EA, a runtime input of the generated step): it changes l0 at
+calibration (the wires' stretch under the calibration tension) and the stretch
+it takes off every measured length. The band is reported and kept for the
+tension limits; the estimator has no friction term.
+
+A fit is kept only when it explains the excitation better than the
+description does (`KEEP_BELOW` of the nominal residual). It is stored as YAML
+under `<folder>/<module>/<instance>.yaml`, the instance being the operator's
+name for one physical module; `attach <module> --instance ID` uses it.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from runtime.control.control_step import ControlStep
+from runtime.core.errors import ConfigError
+from runtime.model.params import BodyParams
+from runtime.model.wiring import Wiring
+from runtime.robot.ident_fit import WireFit, fit_wire
+
+SCHEMA = 1
+KEEP_BELOW = 0.9  # a fit is kept when its residual is below this share of the nominal one
+FIT_HZ = 100.0  # the samples are averaged to this rate before the fit
+INSTANCE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+
+
+@dataclass(frozen=True)
+class WireValues:
+    name: str
+    ea_n: float
+    ea_sigma_n: float
+    band_n: float  # the band's constant part: a
+    band_sigma_n: float
+    band_per_n: float  # its share of the tension: b
+    band_per_sigma: float
+    band_ab_cov: float  # covariance of a and b (N): they trade off along the tension range
+    band_at_cal_n: float  # a + b·T at the calibration tension
+    l0_shift_mm: float  # how far l0 moves with this EA (the calibration's stretch)
+    l0_sigma_mm: float
+    rms_fit_um: float
+    rms_nominal_um: float
+
+
+@dataclass(frozen=True)
+class Identification:
+    module: str
+    instance: str | None
+    wires: tuple[WireValues, ...]
+    samples: int
+
+    @property
+    def rms_fit_um(self) -> float:
+        return math.sqrt(sum(w.rms_fit_um ** 2 for w in self.wires) / len(self.wires))
+
+    @property
+    def rms_nominal_um(self) -> float:
+        return math.sqrt(sum(w.rms_nominal_um ** 2 for w in self.wires) / len(self.wires))
+
+    @property
+    def better(self) -> bool:
+        return self.rms_fit_um < KEEP_BELOW * self.rms_nominal_um
+
+    def ea_n(self) -> np.ndarray:
+        return np.array([w.ea_n for w in self.wires])
+
+    def band_sigma_n(self, wire: int, tension_n: float) -> float:
+        """The standard deviation of wire `wire`'s band a + b·T at this tension."""
+        w = self.wires[wire]
+        var = (w.band_sigma_n ** 2 + tension_n ** 2 * w.band_per_sigma ** 2
+               + 2 * tension_n * w.band_ab_cov)
+        return math.sqrt(max(var, 0.0))
+
+    def lines(self) -> list[str]:
+        ratio = self.rms_nominal_um / max(self.rms_fit_um, 1e-9)
+        out = [f"{self.module}: identified from {self.samples} samples: residual "
+               f"{self.rms_fit_um:.1f} µm (the description's model: "
+               f"{self.rms_nominal_um:.1f} µm, {ratio:.1f}× larger)"]
+        for w in self.wires:
+            out.append(f"  {w.name}: EA {w.ea_n:.0f} ± {w.ea_sigma_n:.0f} N; friction band "
+                       f"{w.band_n:.2f} ± {w.band_sigma_n:.2f} N + {w.band_per_n:.4f} ± "
+                       f"{w.band_per_sigma:.4f} × T (±{w.band_at_cal_n:.1f} N at the "
+                       f"calibration tension); l0 {w.l0_shift_mm:+.3f} ± "
+                       f"{w.l0_sigma_mm:.3f} mm")
+        return out
+
+    def properties(self) -> dict[str, Any]:
+        """Flat values for the session recording's properties."""
+        out: dict[str, Any] = {"instance": self.instance or "", "samples": self.samples,
+                               "rms_fit_um": round(self.rms_fit_um, 3),
+                               "rms_nominal_um": round(self.rms_nominal_um, 3)}
+        for w in self.wires:
+            for key in ("ea_n", "ea_sigma_n", "band_n", "band_sigma_n", "band_per_n",
+                        "band_per_sigma", "l0_shift_mm", "l0_sigma_mm"):
+                out[f"{w.name}.{key}"] = float(getattr(w, key))
+        return out
+
+    # ------------------------------------------------------------------ storage
+
+    def save(self, folder: Path) -> Path:
+        if self.instance is None:
+            raise ConfigError("identification: no instance id to store it under")
+        path = stored_path(folder, self.module, self.instance)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        doc = {"schema": SCHEMA, "module": self.module, "instance": self.instance,
+               "samples": self.samples,
+               "wires": {w.name: {k: float(v) for k, v in vars_of(w).items() if k != "name"}
+                         for w in self.wires}}
+        path.write_text("# dwd identify: the as-built values of one physical module\n"
+                        + yaml.safe_dump(doc, sort_keys=False))
+        return path
+
+    @classmethod
+    def load(cls, path: Path, body: BodyParams, module: str) -> Identification:
+        """Read and check a stored identification; ConfigError naming the file and the key."""
+        try:
+            doc = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as e:
+            raise ConfigError(f"{path}: cannot read it ({e.__class__.__name__}); run identify "
+                              "again or remove the file") from None
+        where = f"{path}"
+        if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+            raise ConfigError(f"{where}: not a dwd identification (schema {SCHEMA}); run "
+                              "identify again or remove the file")
+        if doc.get("module") != module:
+            raise ConfigError(f"{where}: identifies {doc.get('module')!r}, not {module}")
+        wires = doc.get("wires")
+        names = [w.name for w in body.wires]
+        if not isinstance(wires, dict) or list(wires) != names:
+            raise ConfigError(f"{where}: wires must be {names}, got "
+                              f"{list(wires) if isinstance(wires, dict) else wires!r}")
+        out = []
+        for n in names:
+            w = wires[n]
+            keys = [k for k in WireValues.__dataclass_fields__ if k != "name"]
+            if not isinstance(w, dict) or any(
+                    not isinstance(w.get(k), int | float) or isinstance(w.get(k), bool)
+                    or not math.isfinite(w[k]) for k in keys):
+                raise ConfigError(f"{where}: wires.{n} needs finite numbers {', '.join(keys)}")
+            if not w["ea_n"] > 0:
+                raise ConfigError(f"{where}: wires.{n}.ea_n must be > 0, got {w['ea_n']}")
+            out.append(WireValues(n, **{k: float(w[k]) for k in keys}))
+        return cls(module, str(doc.get("instance")), tuple(out), int(doc.get("samples", 0)))
+
+
+def vars_of(w: WireValues) -> dict[str, Any]:
+    return {k: getattr(w, k) for k in WireValues.__dataclass_fields__}
+
+
+def check_instance(instance: str) -> str:
+    if not INSTANCE.fullmatch(instance):
+        raise ConfigError(f"instance id {instance!r}: use letters, digits, '_', '-' or '.' "
+                          "(up to 64, starting with a letter or digit)")
+    return instance
+
+
+def stored_path(folder: Path, module: str, instance: str) -> Path:
+    return Path(folder) / module / f"{check_instance(instance)}.yaml"
+
+
+def free_lengths_m(step: ControlStep) -> np.ndarray:
+    """Per wire, the free length the estimator stretches: H(q0) + the length outside the path."""
+    q0 = step.body.calibration.q0
+    return step.lengths(q0) + np.asarray(step.step.input("l_extra"), float)
+
+
+def fit(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: np.ndarray,
+        torque_nm: np.ndarray, cycles_s: np.ndarray, instance: str | None) -> Identification:
+    """Every wire's fit from the excitation's samples (ticks × wires, raw motor units).
+
+    The samples are averaged to `FIT_HZ` (the ramps take seconds; the average takes the
+    encoder's steps and the velocity noise out); `cycles_s`: where each excitation cycle
+    starts, the jackknife's blocks."""
+    body = step.body
+    r, sign = wiring.radius_m, np.asarray(wiring.sign, float)
+    length = free_lengths_m(step)
+    nominal = np.asarray(step.step.input("compliance"), float) * length  # m per N
+    k = max(1, round(1.0 / (FIT_HZ * float(np.median(np.diff(t_s))))))
+    n = len(t_s) // k * k
+    t_s, theta_rad, torque_nm = (a[:n].reshape(n // k, k, *a.shape[1:]).mean(axis=1)
+                                 for a in (t_s, theta_rad, torque_nm))
+    f_in = torque_nm / (sign * r)
+    x = -sign * r * (theta_rad - theta_rad[0])
+    blocks = np.searchsorted(cycles_s, t_s, side="right")
+    fits: list[WireFit] = [fit_wire(x[:, i], f_in[:, i], float(nominal[i]), blocks)
+                           for i in range(len(body.wires))]
+    compliance = np.array([f.values["compliance_m_per_n"] for f in fits]) / length
+    cal = body.calibration
+    before = step.lengths(cal.q0, cal.tension_n)
+    after = _lengths_with(step, compliance, cal.q0, cal.tension_n)
+    wires = []
+    for i, (w, f) in enumerate(zip(body.wires, fits, strict=True)):
+        C, sC = f.values["compliance_m_per_n"], f.sigma["compliance_m_per_n"]
+        a, b = f.values["band_n"], f.values["band_per_n"]
+        ea, s_ea = length[i] / C, length[i] * sC / C ** 2
+        strain = float(cal.tension_n[i]) / ea  # l0 = −r·sign·θ0 − L/(1 + f/EA) + …
+        s_l0 = length[i] * strain / ea / (1 + strain) ** 2 * s_ea
+        wires.append(WireValues(
+            w.name, ea_n=ea, ea_sigma_n=s_ea, band_n=a,
+            band_sigma_n=f.sigma["band_n"], band_per_n=b, band_per_sigma=f.sigma["band_per_n"],
+            band_ab_cov=float(f.cov[2, 3]),
+            band_at_cal_n=f.band_at(float(cal.tension_n[i]))[0],
+            l0_shift_mm=-1e3 * float(after[i] - before[i]), l0_sigma_mm=1e3 * s_l0,
+            rms_fit_um=1e6 * f.rms_fit_m, rms_nominal_um=1e6 * f.rms_nominal_m))
+    return Identification(step.module.name, instance, tuple(wires), fits[0].samples)
+
+
+def _lengths_with(step: ControlStep, compliance: np.ndarray, q: np.ndarray,
+                  f_n: np.ndarray) -> np.ndarray:
+    old = np.asarray(step.step.input("compliance"), float).copy()
+    step.step.input("compliance")[...] = compliance
+    try:
+        return step.lengths(q, f_n)
+    finally:
+        step.step.input("compliance")[...] = old
+
+
+def apply(step: ControlStep, ident: Identification) -> None:
+    """The estimator takes each wire's identified EA (recalibrate for l0 to follow)."""
+    step.step.input("compliance")[...] = 1.0 / ident.ea_n()
