@@ -29,6 +29,7 @@ from runtime.robot import identification
 from runtime.robot.states import State
 from runtime.session.opening import RunOptions, open_session
 from tests.conftest import ARMS, GENERATED
+from tests.rrd_read import read_properties
 
 pytestmark = pytest.mark.usefixtures("generated")
 SEEDS = (0, 1, 2)
@@ -171,7 +172,9 @@ def test_identify_needs_a_calibrated_module_and_attach_uses_a_stored_fit(tmp_pat
     path = identification.stored_path(tmp_path, arm, "arm-07")
     path.parent.mkdir(parents=True)
     notes: list = []
-    opts = RunOptions(bus="sim", generated=GENERATED, as_built=0, identified=tmp_path)
+    rrd = tmp_path / "session.rrd"
+    opts = RunOptions(bus="sim", generated=GENERATED, as_built=0, identified=tmp_path,
+                      record=rrd)
     with open_session(opts, [notes.append]) as s:
         with pytest.raises(RefusedCommand, match="no module is attached"):
             execute(s, "identify")
@@ -189,6 +192,9 @@ def test_identify_needs_a_calibrated_module_and_attach_uses_a_stored_fit(tmp_pat
         m = s.robot.get(arm)
         assert np.allclose(1.0 / m.control.step.input("compliance"), ident.ea_n())
         assert any(n.kind == "identified" and "arm-07" in n.text for n in notes)
-        with pytest.raises(RefusedCommand, match="needs a finished calibration|calibrated"):
+        with pytest.raises(RefusedCommand, match="needs a finished calibration"):
             execute(s, f"identify {arm} arm-07")
         assert m.state is State.ATTACH and arm not in s.robot.excitations
+    props = read_properties(rrd)[f"identification_{arm}"]
+    assert props["instance"] == "arm-07"
+    assert props[f"{ident.wires[0].name}.ea_n"] == pytest.approx(ident.wires[0].ea_n)

@@ -74,7 +74,7 @@ def do_identify(s: Session, args: list[str]) -> str:
         m.control.calibrate(m.control.step.input("theta0").copy())  # l0 with the new EA
         s.say(m.name, "identified", f"{m.name}: the estimator uses the identified EA; "
               f"residual {ident.rms_fit_um:.1f} µm against {ident.rms_nominal_um:.1f} µm")
-        s.record_properties(f"identification/{m.name}", ident.properties())
+        s.record_properties(f"identification_{m.name}", ident.properties())
 
     s.at_boundary(use)
     if instance is None:

@@ -234,7 +234,7 @@ class Session:
             identification.apply(m.control, ident)
             self.say(m.name, "identified", f"{m.name}: using identification {ident.instance} "
                      f"(EA {', '.join(f'{w.name} {w.ea_n:.0f} N' for w in ident.wires)})")
-            self.record_properties(f"identification/{m.name}", ident.properties())
+            self.record_properties(f"identification_{m.name}", ident.properties())
         m.request(Request.ATTACH, self.loop.t_s, self.note)
 
     def detach(self, name: str) -> str:
