@@ -16,7 +16,7 @@ import pytest
 from runtime.core.errors import ConfigError, RefusedCommand
 from runtime.model.wiring import resolve_wiring
 from runtime.robot import identification
-from runtime.robot.excitation import plan
+from runtime.robot.excitation import PUSH_NM, plan
 from runtime.robot.ident_fit import PARAMS, fit_wire, play
 from tests.conftest import BODY_MODULES, ee_slot_for
 
@@ -85,19 +85,34 @@ def test_the_plan_keeps_every_master_on_its_stop_or_says_why_not(name, compiled)
     into = lambda f: side * (-G.T @ f - tau_g)  # noqa: E731  # > 0: pressed into the stop
     at_cal = into(cal.tension_n)
     assert np.all(at_cal > 0)
-    for k, f in enumerate(p.tension_n):
+    phase1 = p.tension_n[p.times_s < p.corners_from_s]
+    for k, f in enumerate(phase1):
         assert np.all(into(f) >= at_cal - 1e-9), (k, f)
-        assert np.all(f <= wiring.f_max_n) and np.all(f >= 0)
-    swing = p.tension_n.max(axis=0) - p.tension_n.min(axis=0)
+    assert np.all(p.tension_n <= wiring.f_max_n) and np.all(p.tension_n >= wiring.f_min_n)
+    swing = phase1.max(axis=0) - phase1.min(axis=0)
     assert np.all(swing >= 40.0)  # every wire cycled by tens of newtons
+    # phase 2: every other corner of the joint range, each pressed into by at least PUSH_NM
+    assert len(p.corners) in (0, 2 ** len(side) - 1)
+    seen = {tuple(side)}
+    for c in p.corners:
+        (Gc,) = module["G"](c.q)
+        (tau_c,) = module["tau_gravity"](c.q)
+        assert np.all(c.side * (-Gc.T @ c.tension_n - tau_c) >= PUSH_NM - 1e-6)
+        assert np.allclose(c.q, np.where(c.side < 0, body.q_lo, body.q_hi))
+        seen.add(tuple(c.side))
+        k = int(np.searchsorted(p.times_s, c.rest_s[1]))
+        assert np.allclose(p.tension_n[k], c.tension_n)  # held through the averaged rest
+    assert len(seen) == 2 ** len(side) or not p.corners
 
 
 def _ident(instance: str = "arm-07") -> identification.Identification:
     w = identification.WireValues("w_a", 25000.0, 300.0, 2.0, 0.1, 0.06, 0.001, -5e-5, 12.0,
                                   0.2, 0.01, 3.0, 40.0)
-    return identification.Identification("rigid_arm", instance,
-                                          (w, identification.WireValues("w_b", *vars_tail(w)),
-                                           identification.WireValues("w_c", *vars_tail(w))), 900)
+    arms = np.array([[1.5e-3, 7e-4], [1.6e-4, 5.7e-5], [-8.3e-4, -1.2e-3]])
+    return identification.Identification(
+        "rigid_arm", instance, (w, identification.WireValues("w_b", *vars_tail(w)),
+                                identification.WireValues("w_c", *vars_tail(w))), 900,
+        arms, np.full((3, 2), 1e-4), 80.0, 2000.0)
 
 
 def vars_tail(w: identification.WireValues) -> list:
@@ -110,6 +125,7 @@ def test_a_stored_identification_reads_back(tmp_path, compiled):
     assert path == tmp_path / "rigid_arm" / "arm-07.yaml"
     back = identification.Identification.load(path, compiled["rigid_arm"].body, "rigid_arm")
     assert back == ident
+    assert np.array_equal(back.moment_arm, ident.moment_arm)
 
 
 @pytest.mark.parametrize("text, words", [
@@ -117,9 +133,15 @@ def test_a_stored_identification_reads_back(tmp_path, compiled):
     ("[1, 2\n", "cannot read it"),
     ("schema: 1\nmodule: continuum_arm\nwires: {}\n", "identifies 'continuum_arm'"),
     ("schema: 1\nmodule: rigid_arm\nwires: {w_a: {}}\n", "wires must be"),
+    (None, "moment_arm_m must give each"),
 ])
 def test_a_bad_stored_file_is_one_line_naming_it(tmp_path, compiled, text, words):
     path = tmp_path / "bad.yaml"
+    if text is None:  # a good file but for one wire's moment arms
+        path = _ident().save(tmp_path)
+        text = path.read_text()
+        at = text.index("moment_arm_m:")
+        text = text[:at] + text[at:].replace("- 0.0015", "- .inf", 1)
     path.write_text(text)
     with pytest.raises(ConfigError, match=words) as exc:
         identification.Identification.load(path, compiled["rigid_arm"].body, "rigid_arm")

@@ -69,6 +69,8 @@ class ControlStep:
         self._mode, self._f_cmd = fn.input("tension_mode"), fn.input("f_cmd")
         self.out = StepOutputs(*fn.outputs)
         self._call = fn.call
+        self._moment_arm: np.ndarray | None = None  # identified: wires × masters
+        self._l0_cal = np.zeros(len(body.wires))  # l0 as calibrated (the correction rides on it)
         self.gains: LoopGains
         self.stability: StabilityReport
         self._apply(loop_gains(body, period_s))
@@ -148,8 +150,17 @@ class ControlStep:
         self._f_applied[...] = self._f_sent[...] = cal.tension_n
         self._l0[...] = (-self.wiring.radius_m * self.wiring.sign * theta0
                          - self.lengths(cal.q0, cal.tension_n))
+        self._l0_cal[...] = self._l0
         self.reset(cal.q0)
         return self._l0.copy()
+
+    def set_moment_arms(self, correction: np.ndarray | None) -> None:
+        """An identified correction D (wires × masters) of the wires' moment arms, or None.
+
+        The estimator then fits l − l0 = L(q) + D·(q − q0). The generated step takes l0 as an
+        input, so each tick writes l0 + D·(q̂_prev − q0) there: exact at rest, one tick behind
+        while moving (|G⁺D| is a few per cent: 2 µrad at 1 rad/s and 500 Hz)."""
+        self._moment_arm = None if correction is None else np.array(correction, dtype=float)
 
     def sent(self, f_n: np.ndarray | list[float]) -> None:
         """The tension actually sent this tick, when the runtime sent other than f_ref (a held
@@ -190,5 +201,8 @@ class ControlStep:
         self.theta[:] = theta
         self.omega[:] = omega
         self._dt[0] = dt
+        if self._moment_arm is not None:
+            self._l0[...] = self._l0_cal + self._moment_arm @ (self._q_prev
+                                                               - self.body.calibration.q0)
         self._call()  # also q_prev ← q̂, integ ← integ_next, f_applied ← f_sent ← f_ref, in C
         return self.out

@@ -60,8 +60,7 @@ def do_identify(s: Session, args: list[str]) -> str:
         raise RefusedCommand(f"identify {m.name}: stopped before the excitation ended (state "
                              f"{state[0]}); nothing was fitted")
     t, theta, torque = x.arrays()
-    ident = identification.fit(m.control, m.wiring, t, theta, torque, x.plan.cycles_s,
-                               instance)
+    ident = identification.fit(m.control, m.wiring, t, theta, torque, x.plan, instance)
     lines = ident.lines()
     if not ident.better:
         raise RefusedCommand(
@@ -72,7 +71,8 @@ def do_identify(s: Session, args: list[str]) -> str:
     def use() -> None:
         identification.apply(m.control, ident)
         m.control.calibrate(m.control.step.input("theta0").copy())  # l0 with the new EA
-        s.say(m.name, "identified", f"{m.name}: the estimator uses the identified EA; "
+        arms = "" if ident.moment_arm is None else " and moment arms"
+        s.say(m.name, "identified", f"{m.name}: the estimator uses the identified EA{arms}; "
               f"residual {ident.rms_fit_um:.1f} µm against {ident.rms_nominal_um:.1f} µm")
         s.record_properties(f"identification_{m.name}", ident.properties())
 

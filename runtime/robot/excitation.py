@@ -11,15 +11,15 @@ still pushes every master into its stop: the pose does not move.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+import itertools
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from runtime.core.errors import RefusedCommand
 from runtime.model.module import CompiledModule
 from runtime.model.wiring import Wiring
-from runtime.motors.events import MotorFeedback
 
 MARGIN = 1.5  # the holding wire's rise over what just keeps the stops loaded
 HOLD_RISE_N = 150.0  # the holding wire's own cycle
@@ -28,15 +28,38 @@ RAMP_S = 1.5  # each rise and each fall: slow enough to be quasi-static (the fit
 CYCLES = 2
 LIMIT_SHARE = 0.8  # of each wire's maximum tension, never exceeded
 AT_STOP = 1e-9  # q0 this close to a limit counts as on the stop
+PUSH_NM = 1.0  # phase 2: the torque that presses each master into a corner's stop (×2 the
+#                band's: the units' friction moves a wire's tension by about ±15 N, ±0.4 N m)
+CORNER_MIN_N = 10.0  # above the tension minimum, every wire, in a corner
+MOVE_S = 2.0  # from one corner to the next, the tensions ramped
+REST_S = 2.0  # resting in a corner
+AVERAGE_S = 0.6  # the end of the rest that is averaged
+
+
+@dataclass(frozen=True)
+class Corner:
+    """A corner of the joint range the second phase pushes the module into, and when it rests."""
+
+    side: np.ndarray  # per master: −1 on its lower stop, +1 on its upper
+    q: np.ndarray  # the pose the description gives it
+    tension_n: np.ndarray
+    rest_s: tuple[float, float]  # the samples averaged there (from, to)
 
 
 @dataclass(frozen=True)
 class ExcitationPlan:
-    """Knots of the per-wire tension: piecewise linear in time from the calibration tension."""
+    """Knots of the per-wire tension: piecewise linear in time from the calibration tension.
+
+    Phase 1 (until `corners_from_s`) cycles each wire on the calibration stops; phase 2 pushes
+    the module into every other corner of its joint range in turn (`corners`), the motors
+    damping the way there (`kd_nm_s_rad`), and back onto the calibration stops."""
 
     hold: int  # the wire that holds the module on its stops
     times_s: np.ndarray  # knots, from 0
     tension_n: np.ndarray  # knots × wires
+    corners_from_s: float = math.inf
+    corners: tuple[Corner, ...] = ()
+    kd_nm_s_rad: float = 0.0
 
     @property
     def duration_s(self) -> float:
@@ -44,8 +67,8 @@ class ExcitationPlan:
 
     @property
     def cycles_s(self) -> np.ndarray:
-        """When each cycle (a rise and its fall) starts: the fit's jackknife blocks."""
-        return self.times_s[:-2:2]
+        """When each cycle of phase 1 (a rise and its fall) starts: the jackknife's blocks."""
+        return self.times_s[(self.times_s < self.corners_from_s - RAMP_S / 2)][:-1:2]
 
     def at(self, t_s: float) -> np.ndarray:
         return np.array([np.interp(t_s, self.times_s, self.tension_n[:, i])
@@ -90,36 +113,59 @@ def plan(module: CompiledModule, wiring: Wiring) -> ExcitationPlan:
         rise *= min(1.0, float(room))
         for _ in range(CYCLES):
             knots += [f_cal + rise, f_cal.copy()]
-    times = np.arange(len(knots)) * RAMP_S
-    return ExcitationPlan(hold, np.append(times, times[-1] + RAMP_S / 3),
-                          np.vstack([*knots, f_cal]))
+    times = list(np.arange(len(knots)) * RAMP_S)
+    knots.append(f_cal.copy())
+    times.append(times[-1] + RAMP_S / 3)
+    start = t = times[-1]
+    corners: list[Corner] = []
+    more_t: list[float] = []
+    more_f: list[np.ndarray] = []
+    for c in _corners(side):
+        q_c = np.where(c < 0, body.q_lo, body.q_hi)
+        f_c = corner_tensions(module, wiring, q_c, c)
+        if f_c is None:  # the wires cannot press it there: phase 1 alone
+            corners = []
+            break
+        more_t += [t + MOVE_S, t + MOVE_S + REST_S]
+        more_f += [f_c, f_c]
+        t += MOVE_S + REST_S
+        corners.append(Corner(c, q_c, f_c, (t - AVERAGE_S, t)))
+    if corners:
+        times += [*more_t, t + MOVE_S, t + MOVE_S + REST_S]
+        knots += [*more_f, f_cal.copy(), f_cal.copy()]
+    return ExcitationPlan(hold, np.array(times), np.vstack(knots), start if corners else math.inf,
+                          tuple(corners), body.control.motor_kd_nm_s_rad)
 
 
-@dataclass
-class Excitation:
-    """One excitation under way: the tension it asks for now, and what the motors said."""
+def _corners(side: np.ndarray) -> list[np.ndarray]:
+    """Every other corner of the joint box, each one master's stop away from the last."""
+    n = len(side)
+    gray = [k ^ (k >> 1) for k in range(1, 2 ** n)]  # one stop changes at a time
+    return [np.where([(g >> j) & 1 for j in range(n)], -side, side).astype(float) for g in gray]
 
-    plan: ExcitationPlan
-    t0_s: float
-    motor_index: tuple[int, ...]
-    t_s: list[float] = field(default_factory=list)
-    theta_rad: list[list[float]] = field(default_factory=list)
-    torque_nm: list[list[float]] = field(default_factory=list)
-    finished: bool = False  # the robot has let it go (done, or the module left CALIBRATE)
 
-    def done(self, t_s: float) -> bool:
-        return t_s - self.t0_s >= self.plan.duration_s
-
-    def tension(self, t_s: float) -> np.ndarray:
-        return self.plan.at(t_s - self.t0_s)
-
-    def record(self, t_s: float, feedback: Sequence[MotorFeedback]) -> None:
-        """This tick's angles and torques of the module's motors (raw)."""
-        if self.done(t_s):
-            return
-        self.t_s.append(t_s - self.t0_s)
-        self.theta_rad.append([feedback[i].position_rad for i in self.motor_index])
-        self.torque_nm.append([feedback[i].torque_nm for i in self.motor_index])
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return np.array(self.t_s), np.array(self.theta_rad), np.array(self.torque_nm)
+def corner_tensions(module: CompiledModule, wiring: Wiring, q: np.ndarray,
+                    side: np.ndarray) -> np.ndarray | None:
+    """The least tensions (≥ the minimum + a margin) that press every master into the corner's
+    stop by at least PUSH_NM (against gravity as the description has it); None if the wires
+    cannot. A small QP, solved by trying every active set (a few wires, a few masters)."""
+    (G,) = module["G"](q)
+    (tau_g,) = module["tau_gravity"](q)
+    A = -(G * side).T  # masters × wires: the torque into each stop per newton
+    b = np.full(len(side), PUSH_NM) + side * tau_g
+    lo = np.asarray(wiring.f_min_n, float) + CORNER_MIN_N
+    hi = LIMIT_SHARE * np.asarray(wiring.f_max_n, float)
+    nq, nw = A.shape
+    best = None
+    for tight in itertools.product((False, True), repeat=nq):
+        for floor in itertools.product((False, True), repeat=nw):
+            t, fl = np.array(tight), np.array(floor)
+            f = lo.copy()
+            if t.any() and (~fl).any():
+                rhs = b[t] - A[np.ix_(t, fl)] @ lo[fl]
+                f[~fl] = np.linalg.lstsq(A[np.ix_(t, ~fl)], rhs, rcond=None)[0]
+            ok = (np.all(A @ f >= b - 1e-9) and np.all(f >= lo - 1e-9)
+                  and np.all(f <= hi))
+            if ok and (best is None or f @ f < best @ best):
+                best = f
+    return best

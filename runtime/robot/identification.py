@@ -16,6 +16,7 @@ name for one physical module; `attach <module> --instance ID` uses it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from dataclasses import dataclass
@@ -29,6 +30,8 @@ from runtime.control.control_step import ControlStep
 from runtime.core.errors import ConfigError
 from runtime.model.params import BodyParams
 from runtime.model.wiring import Wiring
+from runtime.robot.excitation import ExcitationPlan
+from runtime.robot.ident_corners import fit_corners
 from runtime.robot.ident_fit import WireFit, fit_wire
 
 SCHEMA = 1
@@ -60,6 +63,15 @@ class Identification:
     instance: str | None
     wires: tuple[WireValues, ...]
     samples: int
+    #: wires × masters: the correction of each wire's moment arms (m/rad or m/m) the corners
+    #: of the joint range show (`runtime.robot.ident_corners`); None: not fitted or not kept
+    moment_arm: np.ndarray | None = None
+    moment_arm_sigma: np.ndarray | None = None
+    corner_rms_um: float = math.nan  # the corners' length error left with the correction
+    corner_rms_nominal_um: float = math.nan  # and with the description's moment arms
+
+    def __eq__(self, other: object) -> bool:  # arrays inside: compare by value
+        return isinstance(other, Identification) and self.properties() == other.properties()
 
     @property
     def rms_fit_um(self) -> float:
@@ -88,12 +100,20 @@ class Identification:
         out = [f"{self.module}: identified from {self.samples} samples: residual "
                f"{self.rms_fit_um:.1f} µm (the description's model: "
                f"{self.rms_nominal_um:.1f} µm, {ratio:.1f}× larger)"]
-        for w in self.wires:
+        for k, w in enumerate(self.wires):
+            arms = "" if self.moment_arm is None else "; moment arms " + ", ".join(
+                f"{1e3 * v:+.2f} ± {1e3 * sd:.2f}" for v, sd in zip(
+                    self.moment_arm[k], self.moment_arm_sigma[k], strict=True)) + " mm/rad"
             out.append(f"  {w.name}: EA {w.ea_n:.0f} ± {w.ea_sigma_n:.0f} N; friction band "
                        f"{w.band_n:.2f} ± {w.band_sigma_n:.2f} N + {w.band_per_n:.4f} ± "
                        f"{w.band_per_sigma:.4f} × T (±{w.band_at_cal_n:.1f} N at the "
                        f"calibration tension); l0 {w.l0_shift_mm:+.3f} ± "
-                       f"{w.l0_sigma_mm:.3f} mm")
+                       f"{w.l0_sigma_mm:.3f} mm{arms}")
+        if not math.isnan(self.corner_rms_nominal_um):
+            out.append(f"  corners of the joint range: length error {self.corner_rms_um:.0f} µm "
+                       f"with the moment arms corrected, {self.corner_rms_nominal_um:.0f} µm "
+                       "without" + ("" if self.moment_arm is not None else
+                                    " (no better: the description's moment arms stay)"))
         return out
 
     def properties(self) -> dict[str, Any]:
@@ -105,6 +125,13 @@ class Identification:
             for key in ("ea_n", "ea_sigma_n", "band_n", "band_sigma_n", "band_per_n",
                         "band_per_sigma", "l0_shift_mm", "l0_sigma_mm"):
                 out[f"{w.name}.{key}"] = float(getattr(w, key))
+        if self.moment_arm is not None and self.moment_arm_sigma is not None:
+            for k, w in enumerate(self.wires):
+                out[f"{w.name}.moment_arm_m"] = [float(v) for v in self.moment_arm[k]]
+                out[f"{w.name}.moment_arm_sigma_m"] = [float(v) for v in
+                                                       self.moment_arm_sigma[k]]
+        out["corner_rms_um"] = float(self.corner_rms_um)
+        out["corner_rms_nominal_um"] = float(self.corner_rms_nominal_um)
         return out
 
     # ------------------------------------------------------------------ storage
@@ -114,10 +141,18 @@ class Identification:
             raise ConfigError("identification: no instance id to store it under")
         path = stored_path(folder, self.module, self.instance)
         path.parent.mkdir(parents=True, exist_ok=True)
-        doc = {"schema": SCHEMA, "module": self.module, "instance": self.instance,
-               "samples": self.samples,
-               "wires": {w.name: {k: float(v) for k, v in vars_of(w).items() if k != "name"}
-                         for w in self.wires}}
+        doc: dict[str, Any] = {
+            "schema": SCHEMA, "module": self.module, "instance": self.instance,
+            "samples": self.samples,
+            "wires": {w.name: {k: float(v) for k, v in vars_of(w).items() if k != "name"}
+                      for w in self.wires},
+            "corner_rms_um": float(self.corner_rms_um),
+            "corner_rms_nominal_um": float(self.corner_rms_nominal_um)}
+        if self.moment_arm is not None and self.moment_arm_sigma is not None:
+            doc["moment_arm_m"] = {w.name: [float(v) for v in row] for w, row in
+                                   zip(self.wires, self.moment_arm, strict=True)}
+            doc["moment_arm_sigma_m"] = {w.name: [float(v) for v in row] for w, row in
+                                         zip(self.wires, self.moment_arm_sigma, strict=True)}
         path.write_text("# dwd identify: the as-built values of one physical module\n"
                         + yaml.safe_dump(doc, sort_keys=False))
         return path
@@ -152,7 +187,26 @@ class Identification:
             if not w["ea_n"] > 0:
                 raise ConfigError(f"{where}: wires.{n}.ea_n must be > 0, got {w['ea_n']}")
             out.append(WireValues(n, **{k: float(w[k]) for k in keys}))
-        return cls(module, str(doc.get("instance")), tuple(out), int(doc.get("samples", 0)))
+        arms = [_matrix(doc.get(key), names, len(body.masters), f"{where}: {key}")
+                for key in ("moment_arm_m", "moment_arm_sigma_m")]
+        corner = [doc.get(k, math.nan) for k in ("corner_rms_um", "corner_rms_nominal_um")]
+        if any(isinstance(v, bool) or not isinstance(v, int | float) for v in corner):
+            raise ConfigError(f"{where}: corner_rms_um and corner_rms_nominal_um must be numbers")
+        return cls(module, str(doc.get("instance")), tuple(out), int(doc.get("samples", 0)),
+                   arms[0], arms[1], float(corner[0]), float(corner[1]))
+
+
+def _matrix(raw: Any, wires: list[str], nq: int, where: str) -> np.ndarray | None:
+    """{wire: [one number per master]} as wires × masters (None when absent)."""
+    if raw is None:
+        return None
+    ok = isinstance(raw, dict) and list(raw) == wires and all(
+        isinstance(v, list) and len(v) == nq and all(
+            isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+            for x in v) for v in raw.values())
+    if not ok:
+        raise ConfigError(f"{where} must give each of {wires} {nq} finite numbers")
+    return np.array([raw[w] for w in wires], dtype=float)
 
 
 def vars_of(w: WireValues) -> dict[str, Any]:
@@ -177,12 +231,30 @@ def free_lengths_m(step: ControlStep) -> np.ndarray:
 
 
 def fit(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: np.ndarray,
-        torque_nm: np.ndarray, cycles_s: np.ndarray, instance: str | None) -> Identification:
+        torque_nm: np.ndarray, plan: ExcitationPlan, instance: str | None) -> Identification:
     """Every wire's fit from the excitation's samples (ticks × wires, raw motor units).
 
-    The samples are averaged to `FIT_HZ` (the ramps take seconds; the average takes the
-    encoder's steps and the velocity noise out); `cycles_s`: where each excitation cycle
-    starts, the jackknife's blocks."""
+    Phase 1 (each wire cycled on the calibration stops): EA and friction band, the samples
+    averaged to `FIT_HZ` (the ramps take seconds; the average takes the encoder's steps and
+    the velocity noise out), the jackknife's blocks its cycles. Phase 2 (the corners of the
+    joint range): the moment arms' correction, kept if it explains the corners better."""
+    phase1 = t_s < plan.corners_from_s
+    ident = _fit_wires(step, wiring, t_s[phase1], theta_rad[phase1], torque_nm[phase1],
+                       plan.cycles_s, instance)
+    if not plan.corners:
+        return ident
+    w = ident.wires
+    c = fit_corners(step, wiring, t_s, theta_rad, plan, 1.0 / ident.ea_n(),
+                    np.array([x.band_n for x in w]), np.array([x.band_per_n for x in w]))
+    keep = c.rms_um < KEEP_BELOW * c.rms_nominal_um
+    return dataclasses.replace(ident, moment_arm=c.moment_arm if keep else None,
+                               moment_arm_sigma=c.sigma if keep else None,
+                               corner_rms_um=c.rms_um, corner_rms_nominal_um=c.rms_nominal_um)
+
+
+def _fit_wires(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: np.ndarray,
+               torque_nm: np.ndarray, cycles_s: np.ndarray, instance: str | None
+               ) -> Identification:
     body = step.body
     r, sign = wiring.radius_m, np.asarray(wiring.sign, float)
     length = free_lengths_m(step)
@@ -228,5 +300,7 @@ def _lengths_with(step: ControlStep, compliance: np.ndarray, q: np.ndarray,
 
 
 def apply(step: ControlStep, ident: Identification) -> None:
-    """The estimator takes each wire's identified EA (recalibrate for l0 to follow)."""
+    """The estimator takes each wire's identified EA and moment arms (recalibrate for l0 to
+    follow the EA)."""
     step.step.input("compliance")[...] = 1.0 / ident.ea_n()
+    step.set_moment_arms(ident.moment_arm)

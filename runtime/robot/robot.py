@@ -126,8 +126,9 @@ class Robot:
         x.record(t_s, feedback)
         f = x.tension(t_s)
         w = m.wiring
-        m.commands[:] = [MotorCommand(float(s * w.radius_m * v)) for s, v in zip(w.sign, f,
-                                                                              strict=True)]
+        kd = x.kd_nm_s_rad(t_s)  # phase 2: the motors damp the way from corner to corner
+        m.commands[:] = [MotorCommand(float(s * w.radius_m * v), 0.0, kd)
+                         for s, v in zip(w.sign, f, strict=True)]
         m.control.sent(f)
 
     def scatter(self, m: AttachedModule) -> None:
