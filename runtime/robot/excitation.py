@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from runtime.core.errors import RefusedCommand
 from runtime.model.module import CompiledModule
 from runtime.model.wiring import Wiring
+from runtime.motors.events import MotorFeedback
 
 MARGIN = 1.5  # the holding wire's rise over what just keeps the stops loaded
 HOLD_RISE_N = 150.0  # the holding wire's own cycle
@@ -169,3 +171,37 @@ def corner_tensions(module: CompiledModule, wiring: Wiring, q: np.ndarray,
             if ok and (best is None or f @ f < best @ best):
                 best = f
     return best
+
+
+@dataclass
+class Excitation:
+    """One excitation under way: the tension it asks for now, and what the motors said."""
+
+    plan: ExcitationPlan
+    t0_s: float
+    motor_index: tuple[int, ...]
+    t_s: list[float] = field(default_factory=list)
+    theta_rad: list[list[float]] = field(default_factory=list)
+    torque_nm: list[list[float]] = field(default_factory=list)
+    finished: bool = False  # the robot has let it go (done, or the module left CALIBRATE)
+    finished: bool = False  # the robot has let it go (done, or the module left CALIBRATE)
+
+    def done(self, t_s: float) -> bool:
+        return t_s - self.t0_s >= self.plan.duration_s
+
+    def tension(self, t_s: float) -> np.ndarray:
+        return self.plan.at(t_s - self.t0_s)
+
+    def kd_nm_s_rad(self, t_s: float) -> float:
+        return self.plan.kd_nm_s_rad if t_s - self.t0_s >= self.plan.corners_from_s else 0.0
+
+    def record(self, t_s: float, feedback: Sequence[MotorFeedback]) -> None:
+        """This tick's angles and torques of the module's motors (raw)."""
+        if self.done(t_s):
+            return
+        self.t_s.append(t_s - self.t0_s)
+        self.theta_rad.append([feedback[i].position_rad for i in self.motor_index])
+        self.torque_nm.append([feedback[i].torque_nm for i in self.motor_index])
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return np.array(self.t_s), np.array(self.theta_rad), np.array(self.torque_nm)
