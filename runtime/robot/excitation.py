@@ -30,11 +30,14 @@ RAMP_S = 1.5  # each rise and each fall: slow enough to be quasi-static (the fit
 CYCLES = 2
 LIMIT_SHARE = 0.8  # of each wire's maximum tension, never exceeded
 AT_STOP = 1e-9  # q0 this close to a limit counts as on the stop
-PUSH_NM = 1.0  # phase 2: the torque that presses each master into a corner's stop (×2 the
-#                band's: the units' friction moves a wire's tension by about ±15 N, ±0.4 N m)
+# phase 2: the torque that presses each master into a corner's stop. On the way there the
+# units' friction holds back every wire's tension by its band (5-15 N, up to 0.7 N m on a
+# master at 2× the paper's friction) and the masses are ±15 % off the description's: 1 N m
+# left the rigid arm short of its corners on robot 0, 3 N m reaches them
+PUSH_NM = 3.0
 CORNER_MIN_N = 10.0  # above the tension minimum, every wire, in a corner
-MOVE_S = 2.0  # from one corner to the next, the tensions ramped
-REST_S = 2.0  # resting in a corner
+MOVE_S = 2.5  # from one corner to the next, the tensions ramped
+REST_S = 2.5  # resting in a corner
 AVERAGE_S = 0.6  # the end of the rest that is averaged
 
 

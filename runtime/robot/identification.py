@@ -37,6 +37,8 @@ from runtime.robot.ident_fit import WireFit, fit_wire
 SCHEMA = 1
 KEEP_BELOW = 0.9  # a fit is kept when its residual is below this share of the nominal one
 FIT_HZ = 100.0  # the samples are averaged to this rate before the fit
+CORNER_RMS_UM = 300.0  # the moment arms' correction must leave the corners within this
+ARM_SHARE = 0.2  # and stay below this share of the largest moment arm at the calibration pose
 INSTANCE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 
 
@@ -113,7 +115,10 @@ class Identification:
             out.append(f"  corners of the joint range: length error {self.corner_rms_um:.0f} µm "
                        f"with the moment arms corrected, {self.corner_rms_nominal_um:.0f} µm "
                        "without" + ("" if self.moment_arm is not None else
-                                    " (no better: the description's moment arms stay)"))
+                                    f" (not kept: it must leave them within {CORNER_RMS_UM:g} "
+                                    f"µm, below {KEEP_BELOW:.0%} of the error without, with "
+                                    f"every arm within {ARM_SHARE:.0%} of the description's; "
+                                    "the description's moment arms stay)")))
         return out
 
     def properties(self) -> dict[str, Any]:
@@ -246,7 +251,11 @@ def fit(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: np.ndarra
     w = ident.wires
     c = fit_corners(step, wiring, t_s, theta_rad, plan, 1.0 / ident.ea_n(),
                     np.array([x.band_n for x in w]), np.array([x.band_per_n for x in w]))
-    keep = c.rms_um < KEEP_BELOW * c.rms_nominal_um
+    (G0,) = step.module["G"](step.body.calibration.q0)
+    # kept only where it explains the corners better, leaves them within CORNER_RMS_UM and
+    # stays a correction (a module stopped short of a corner would fit nonsense arms)
+    keep = (c.rms_um < KEEP_BELOW * c.rms_nominal_um and c.rms_um < CORNER_RMS_UM
+            and float(np.abs(c.moment_arm).max()) <= ARM_SHARE * float(np.abs(G0).max()))
     return dataclasses.replace(ident, moment_arm=c.moment_arm if keep else None,
                                moment_arm_sigma=c.sigma if keep else None,
                                corner_rms_um=c.rms_um, corner_rms_nominal_um=c.rms_nominal_um)
