@@ -118,7 +118,7 @@ class Identification:
                                     f" (not kept: it must leave them within {CORNER_RMS_UM:g} "
                                     f"µm, below {KEEP_BELOW:.0%} of the error without, with "
                                     f"every arm within {ARM_SHARE:.0%} of the description's; "
-                                    "the description's moment arms stay)")))
+                                    "the description's moment arms stay)"))
         return out
 
     def properties(self) -> dict[str, Any]:
