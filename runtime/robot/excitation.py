@@ -37,8 +37,10 @@ AT_STOP = 1e-9  # q0 this close to a limit counts as on the stop
 PUSH_NM = 3.0
 CORNER_MIN_N = 10.0  # above the tension minimum, every wire, in a corner
 MOVE_S = 2.5  # from one corner to the next, the tensions ramped
-REST_S = 2.5  # resting in a corner
+REST_S = 3.0  # resting in a corner
+CORNER_KD = 0.15  # N m s/rad: the motors' damping on the way (0.4 took 6 s over the range)
 AVERAGE_S = 0.6  # the end of the rest that is averaged
+WIDEN = 0.1  # the estimator's bounds while excited: each range's share beyond both stops
 
 
 @dataclass(frozen=True)
@@ -139,7 +141,7 @@ def plan(module: CompiledModule, wiring: Wiring) -> ExcitationPlan:
         times += [*more_t, t + MOVE_S, t + MOVE_S + REST_S]
         knots += [*more_f, f_cal.copy(), f_cal.copy()]
     return ExcitationPlan(hold, np.array(times), np.vstack(knots), start if corners else math.inf,
-                          tuple(corners), body.control.motor_kd_nm_s_rad)
+                          tuple(corners), CORNER_KD)
 
 
 def _corners(side: np.ndarray) -> list[np.ndarray]:
@@ -187,7 +189,9 @@ class Excitation:
     theta_rad: list[list[float]] = field(default_factory=list)
     torque_nm: list[list[float]] = field(default_factory=list)
     finished: bool = False  # the robot has let it go (done, or the module left CALIBRATE)
+    bounds: tuple[np.ndarray, np.ndarray] | None = None  # the estimator's, while widened
     finished: bool = False  # the robot has let it go (done, or the module left CALIBRATE)
+    bounds: tuple[np.ndarray, np.ndarray] | None = None  # the estimator's, while widened
 
     def done(self, t_s: float) -> bool:
         return t_s - self.t0_s >= self.plan.duration_s

@@ -28,6 +28,8 @@ from runtime.control.control_step import ControlStep
 from runtime.model.wiring import Wiring
 from runtime.robot.excitation import ExcitationPlan
 
+STILL_UM = 30.0  # a wire moving more than this over a corner's window: not at rest there
+
 
 @dataclass(frozen=True)
 class CornerFit:
@@ -36,6 +38,7 @@ class CornerFit:
     rms_um: float  # what D leaves unexplained at the corners (µm)
     rms_nominal_um: float  # the description's error at the corners (µm)
     returned_um: float  # back on the calibration stops: the largest length change since θ0
+    still: bool  # every wire at rest through every corner's averaged window (± STILL_UM)
 
 
 def fit_corners(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: np.ndarray,
@@ -51,13 +54,14 @@ def fit_corners(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: n
     step.step.input("compliance")[...] = compliance
     try:
         ref = step.lengths(cal.q0, cal.tension_n)
-        dq, err, noise = [], [], []
+        dq, err, noise, still = [], [], [], True
         before = plan.corners_from_s
         for c in plan.corners:
             rest = (t_s >= c.rest_s[0]) & (t_s <= c.rest_s[1])
             came = (t_s >= before) & (t_s < c.rest_s[0])
             before = c.rest_s[1]
             x_c = x[rest].mean(axis=0)
+            still = still and bool(np.all(np.ptp(x[rest], axis=0) <= 1e-6 * STILL_UM))
             moved = x_c - x[came][0] if came.any() else np.zeros_like(x_c)
             f = c.tension_n
             # paid out: the module pulled the wire from the motor, its tension above the motor's
@@ -79,4 +83,4 @@ def fit_corners(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: n
     sigma = np.sqrt(np.outer(var, np.diag(inv)))
     back = np.abs(x[t_s >= plan.duration_s - 0.5]).max() if len(x) else math.nan
     return CornerFit(D, sigma, 1e6 * float(np.sqrt(np.mean(res ** 2))),
-                     1e6 * float(np.sqrt(np.mean(err_m ** 2))), 1e6 * float(back))
+                     1e6 * float(np.sqrt(np.mean(err_m ** 2))), 1e6 * float(back), still)

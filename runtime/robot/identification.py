@@ -115,7 +115,8 @@ class Identification:
             out.append(f"  corners of the joint range: length error {self.corner_rms_um:.0f} µm "
                        f"with the moment arms corrected, {self.corner_rms_nominal_um:.0f} µm "
                        "without" + ("" if self.moment_arm is not None else
-                                    f" (not kept: it must leave them within {CORNER_RMS_UM:g} "
+                                    f" (not kept: the module must rest in every corner, and the "
+                                    f"correction leave them within {CORNER_RMS_UM:g} "
                                     f"µm, below {KEEP_BELOW:.0%} of the error without, with "
                                     f"every arm within {ARM_SHARE:.0%} of the description's; "
                                     "the description's moment arms stay)"))
@@ -254,7 +255,7 @@ def fit(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: np.ndarra
     (G0,) = step.module["G"](step.body.calibration.q0)
     # kept only where it explains the corners better, leaves them within CORNER_RMS_UM and
     # stays a correction (a module stopped short of a corner would fit nonsense arms)
-    keep = (c.rms_um < KEEP_BELOW * c.rms_nominal_um and c.rms_um < CORNER_RMS_UM
+    keep = (c.still and c.rms_um < KEEP_BELOW * c.rms_nominal_um and c.rms_um < CORNER_RMS_UM
             and float(np.abs(c.moment_arm).max()) <= ARM_SHARE * float(np.abs(G0).max()))
     return dataclasses.replace(ident, moment_arm=c.moment_arm if keep else None,
                                moment_arm_sigma=c.sigma if keep else None,

@@ -19,7 +19,7 @@ from runtime.model.wiring import resolve_wiring
 from runtime.motors.config import MotorUnitConfig
 from runtime.motors.events import FREE, MotorCommand, MotorFeedback
 from runtime.robot.attached import AttachedModule, Settings
-from runtime.robot.excitation import Excitation
+from runtime.robot.excitation import WIDEN, Excitation
 from runtime.robot.states import Request, State
 
 
@@ -119,10 +119,20 @@ class Robot:
         x = self.excitations.get(m.name)
         if x is None:
             return
+        c = m.control
         if not (m.state is State.CALIBRATE and m.calibrated) or x.done(t_s):
             x.finished = True
             del self.excitations[m.name]
+            if x.bounds is not None:
+                c.q_lo[...], c.q_hi[...] = x.bounds
             return
+        if x.bounds is None:
+            # pressed onto its stops, the module is where its stops are as built, not where the
+            # description puts them: the estimate may go past them meanwhile (the residual is
+            # still watched), so the limit check does not take the model's error for a slip
+            x.bounds = (c.q_lo.copy(), c.q_hi.copy())
+            span = c.q_hi - c.q_lo
+            c.q_lo[...], c.q_hi[...] = c.q_lo - WIDEN * span, c.q_hi + WIDEN * span
         x.record(t_s, feedback)
         f = x.tension(t_s)
         w = m.wiring
