@@ -68,7 +68,8 @@ def _gauge(s, arm: str, rec: list) -> None:
     m = s.robot.get(arm)
 
     def observe(t_s, result) -> None:
-        if m.name in s.robot.excitations:
+        x = s.robot.excitations.get(m.name)
+        if x is not None and t_s - x.t0_s < x.plan.corners_from_s:  # phase 1: on the stops
             fb = result.feedback
             rec.append((t_s, [fb[i].position_rad for i in m.wiring.motor_index],
                         [fb[i].torque_nm for i in m.wiring.motor_index],
@@ -113,6 +114,7 @@ def _identify_and_compare(seed: int, arm: str, tmp_path) -> tuple[float, float]:
         ident = identification.Identification.load(
             identification.stored_path(tmp_path, arm, f"robot-{seed}"), m.body, arm)
         assert ident.better and f"stored in {tmp_path}" in said
+        assert ident.moment_arm is not None, said  # the corners were reached and explained
         gauge, draw = _truth_values(m, rec), drawn(seed, arm, GENERATED)
         for i, w in enumerate(ident.wires):
             g, d = gauge[w.name], draw[w.name]
