@@ -119,7 +119,9 @@ def _identify_and_compare(seed: int, arm: str, tmp_path) -> tuple[float, float]:
         for i, w in enumerate(ident.wires):
             g, d = gauge[w.name], draw[w.name]
             assert abs(w.ea_n - g["ea_n"]) <= Z * w.ea_sigma_n, (w, g)
-            assert 0.9 < w.ea_n / d["ea_n"] < 1.01, (w, d)  # the feature in series: softer
+            # the angle taken to length by the description's radius (±2 %), the feature in
+            # series: the chain the motor sees, a few per cent off the wire's own
+            assert 0.93 < w.ea_n / d["ea_n"] < 1.06, (w, d)
             for t in g["tensions"]:
                 fit = w.band_n + w.band_per_n * t
                 true = g["band"][0] + g["band"][1] * t
