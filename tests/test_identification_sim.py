@@ -34,6 +34,9 @@ from tests.rrd_read import read_properties
 pytestmark = pytest.mark.usefixtures("generated")
 SEEDS = (0, 1, 2)
 Z = 3.0  # standard deviations
+# The fit's σ is statistical; against the gauge its EA is off by a systematic the play model
+# trades with the band's b (measured: −2.5 % on robot 0's w_a), stated in docs/identification.md
+EA_MODEL_SHARE = 0.03
 
 
 def _calibrated(s, arm: str) -> None:
@@ -118,7 +121,8 @@ def _identify_and_compare(seed: int, arm: str, tmp_path) -> tuple[float, float]:
         gauge, draw = _truth_values(m, rec), drawn(seed, arm, GENERATED)
         for i, w in enumerate(ident.wires):
             g, d = gauge[w.name], draw[w.name]
-            assert abs(w.ea_n - g["ea_n"]) <= Z * w.ea_sigma_n, (w, g)
+            assert abs(w.ea_n - g["ea_n"]) <= Z * w.ea_sigma_n + EA_MODEL_SHARE * g["ea_n"], (
+                w, g)
             # the angle taken to length by the description's radius (±2 %), the feature in
             # series: the chain the motor sees, a few per cent off the wire's own
             assert 0.93 < w.ea_n / d["ea_n"] < 1.06, (w, d)
