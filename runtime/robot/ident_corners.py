@@ -27,6 +27,7 @@ import numpy as np
 from runtime.control.control_step import ControlStep
 from runtime.model.wiring import Wiring
 from runtime.robot.excitation import ExcitationPlan
+from runtime.robot.ident_lengths import lengths_m
 
 STILL_UM = 30.0  # a wire moving more than this over a corner's window: not at rest there
 
@@ -50,30 +51,30 @@ def fit_corners(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: n
     r, sign = wiring.radius_m, np.asarray(wiring.sign, float)
     theta0 = np.asarray(step.step.input("theta0"), float)
     x = -sign * r * (theta_rad - theta0)  # wire paid out since calibration, per tick
-    old = np.asarray(step.step.input("compliance"), float).copy()
-    step.step.input("compliance")[...] = compliance
-    try:
-        ref = step.lengths(cal.q0, cal.tension_n)
-        dq, err, noise, still = [], [], [], True
-        before = plan.corners_from_s
-        for c in plan.corners:
-            rest = (t_s >= c.rest_s[0]) & (t_s <= c.rest_s[1])
-            came = (t_s >= before) & (t_s < c.rest_s[0])
-            before = c.rest_s[1]
-            x_c = x[rest].mean(axis=0)
-            still = still and bool(np.all(np.ptp(x[rest], axis=0) <= 1e-6 * STILL_UM))
-            moved = x_c - x[came][0] if came.any() else np.zeros_like(x_c)
-            f = c.tension_n
-            # paid out: the module pulled the wire from the motor, its tension above the motor's
-            t_wire = np.where(moved > 0, (f + band_n) / (1 - band_per_n),
-                              (f - band_n) / (1 + band_per_n))
-            err.append(x_c - (step.lengths(c.q, t_wire) - ref))
-            dq.append(c.q - cal.q0)
-            # the tension within its band is not known better than its half-width / √3
-            noise.append(compliance * (step.lengths(c.q) + step.step.input("l_extra"))
-                         * (band_n + band_per_n * f) / math.sqrt(3))
-    finally:
-        step.step.input("compliance")[...] = old
+    extra = np.array(step.step.input("l_extra"), dtype=float)
+
+    def lengths(q: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
+        return lengths_m(step, q, f, compliance)
+
+    ref = lengths(cal.q0, cal.tension_n)
+    dq, err, noise, still = [], [], [], True
+    before = plan.corners_from_s
+    for c in plan.corners:
+        rest = (t_s >= c.rest_s[0]) & (t_s <= c.rest_s[1])
+        came = (t_s >= before) & (t_s < c.rest_s[0])
+        before = c.rest_s[1]
+        x_c = x[rest].mean(axis=0)
+        still = still and bool(np.all(np.ptp(x[rest], axis=0) <= 1e-6 * STILL_UM))
+        moved = x_c - x[came][0] if came.any() else np.zeros_like(x_c)
+        f = c.tension_n
+        # paid out: the module pulled the wire from the motor, its tension above the motor's
+        t_wire = np.where(moved > 0, (f + band_n) / (1 - band_per_n),
+                          (f - band_n) / (1 + band_per_n))
+        err.append(x_c - (lengths(c.q, t_wire) - ref))
+        dq.append(c.q - cal.q0)
+        # the tension within its band is not known better than its half-width / √3
+        noise.append(compliance * (lengths(c.q) + extra)
+                     * (band_n + band_per_n * f) / math.sqrt(3))
     dq_m, err_m, noise_m = np.array(dq), np.array(err), np.array(noise)
     D = np.linalg.lstsq(dq_m, err_m, rcond=None)[0].T  # wires × masters
     res = err_m - dq_m @ D.T

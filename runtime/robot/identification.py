@@ -33,6 +33,7 @@ from runtime.model.wiring import Wiring
 from runtime.robot.excitation import ExcitationPlan
 from runtime.robot.ident_corners import fit_corners
 from runtime.robot.ident_fit import WireFit, fit_wire
+from runtime.robot.ident_lengths import free_lengths_m, lengths_m
 
 SCHEMA = 1
 KEEP_BELOW = 0.9  # a fit is kept when its residual is below this share of the nominal one
@@ -230,12 +231,6 @@ def stored_path(folder: Path, module: str, instance: str) -> Path:
     return Path(folder) / module / f"{check_instance(instance)}.yaml"
 
 
-def free_lengths_m(step: ControlStep) -> np.ndarray:
-    """Per wire, the free length the estimator stretches: H(q0) + the length outside the path."""
-    q0 = step.body.calibration.q0
-    return step.lengths(q0) + np.asarray(step.step.input("l_extra"), float)
-
-
 def fit(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: np.ndarray,
         torque_nm: np.ndarray, plan: ExcitationPlan, instance: str | None) -> Identification:
     """Every wire's fit from the excitation's samples (ticks × wires, raw motor units).
@@ -280,8 +275,8 @@ def _fit_wires(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: np
                            for i in range(len(body.wires))]
     compliance = np.array([f.values["compliance_m_per_n"] for f in fits]) / length
     cal = body.calibration
-    before = step.lengths(cal.q0, cal.tension_n)
-    after = _lengths_with(step, compliance, cal.q0, cal.tension_n)
+    before = lengths_m(step, cal.q0, cal.tension_n)
+    after = lengths_m(step, cal.q0, cal.tension_n, compliance)
     wires = []
     for i, (w, f) in enumerate(zip(body.wires, fits, strict=True)):
         C, sC = f.values["compliance_m_per_n"], f.sigma["compliance_m_per_n"]
@@ -297,16 +292,6 @@ def _fit_wires(step: ControlStep, wiring: Wiring, t_s: np.ndarray, theta_rad: np
             l0_shift_mm=-1e3 * float(after[i] - before[i]), l0_sigma_mm=1e3 * s_l0,
             rms_fit_um=1e6 * f.rms_fit_m, rms_nominal_um=1e6 * f.rms_nominal_m))
     return Identification(step.module.name, instance, tuple(wires), fits[0].samples)
-
-
-def _lengths_with(step: ControlStep, compliance: np.ndarray, q: np.ndarray,
-                  f_n: np.ndarray) -> np.ndarray:
-    old = np.asarray(step.step.input("compliance"), float).copy()
-    step.step.input("compliance")[...] = compliance
-    try:
-        return step.lengths(q, f_n)
-    finally:
-        step.step.input("compliance")[...] = old
 
 
 def apply(step: ControlStep, ident: Identification) -> None:
