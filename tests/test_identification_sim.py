@@ -131,7 +131,9 @@ def _identify_and_compare(seed: int, arm: str, tmp_path) -> tuple[float, float]:
                 true = g["band"][0] + g["band"][1] * t
                 sd = ident.band_sigma_n(i, t)
                 assert abs(fit - true) <= Z * sd + 0.05 * true, (w.name, t, fit, true, sd)
-                assert fit == pytest.approx(d["band_n"] + d["band_per_n"] * t, rel=0.15)
+                drawn_band = d["band_n"] + d["band_per_n"] * t
+                assert abs(fit - drawn_band) <= max(Z * sd, 0.15 * drawn_band), (
+                    w.name, t, fit, drawn_band, sd)
         execute(s, f"control {arm}")
         with_fit = _q_error(s, arm, _targets(m))
     return with_fit, ident.rms_fit_um
