@@ -1,36 +1,27 @@
-"""The real-time loop's claim on the processor: ahead of ordinary work when it may be.
+"""The real-time loop's hold on the interpreter: the loop thread first among its own threads.
 
-On the robot the loop thread is a real-time task (docs/robot.md: `chrt`, CPU
-isolation). Where the process has the right (root or CAP_SYS_NICE) the loop asks
-for SCHED_FIFO itself, below the simulated motors' own priority (`dwd_sim.server`),
-so that a busy machine delays ordinary jobs rather than a tick; a process started
-under `chrt` keeps the policy it was given. The loop thread also takes the
-interpreter from the session's other threads (recorder glue, truth reader,
-console) within `GIL_SWITCH_S` instead of Python's 5 ms, more than two periods at
-500 Hz. Lock-step never sleeps, so it never asks: a FIFO thread that never sleeps
-would hold a core.
+The loop thread takes the interpreter from the session's other threads (recorder
+glue, truth reader, console) within `GIL_SWITCH_S` instead of Python's 5 ms, more
+than two periods at 500 Hz, and the heap made at start-up is frozen so the
+collector does not walk the loaded modules mid-tick. The processor itself is the
+operator's to give: on the robot, `chrt` and CPU isolation (docs/robot.md). The
+loop does not claim SCHED_FIFO by itself: a real-time thread that overruns never
+sleeps, and on a shared machine the kernel's real-time throttling then freezes
+every real-time task for tens of milliseconds (measured: 50-100 ms stalls at 800 Hz
+on the 2-core development machine under load). Lock-step never sleeps, so it never
+asks.
 """
 
 from __future__ import annotations
 
 import gc
-import os
 import sys
 
-LOOP_FIFO_PRIORITY = 5  # under the simulated motor-unit's 10: the motors answer first
 GIL_SWITCH_S = 2e-4
 
 
-def claim_realtime() -> str | None:
-    """Make the calling thread a real-time one; None, or why it stays ordinary."""
+def claim_realtime() -> None:
+    """Ready the calling (loop) thread for real time (call it from that thread)."""
     sys.setswitchinterval(GIL_SWITCH_S)
     gc.collect()
     gc.freeze()  # the loaded modules and the session are never walked by the collector again
-    try:
-        if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
-            return None  # started under `chrt` (the robot's way): keep what was given
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(LOOP_FIFO_PRIORITY))
-    except (OSError, AttributeError) as e:
-        return (f"the control loop runs at ordinary priority ({e}); on a busy machine ticks "
-                "may run late (give the process CAP_SYS_NICE, or run it under chrt)")
-    return None

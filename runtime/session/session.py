@@ -94,9 +94,7 @@ class Session:
 
     def _run(self) -> None:
         if self.loop.realtime:
-            why = claim_realtime()
-            if why is not None:
-                self.say("loop", "priority", why, Level.WARN)
+            claim_realtime()
         try:
             while not self._stop.is_set():
                 self._drain()
