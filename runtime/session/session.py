@@ -172,14 +172,16 @@ class Session:
     def _died(self, exc: BaseException) -> None:
         """The loop raised (on its thread or here): log it once — with its traceback unless it
         is an operator's error (a `DwdError`: one line) — and make the robot safe (every
-        module FREE); `failure` keeps it for the operator's one line."""
-        self.failure = exc
+        module FREE); `failure` keeps it for the operator's one line. It is set last: a
+        thread waiting on it (the script, the console) then closes the session only after the
+        FREE notes went to every sink (the recording's text log among them)."""
         if isinstance(exc, DwdError):  # the operator's: the FREE notes and the CLI say it
             log.info("control loop stopped: %s", exc)
             self._emergency(f"control loop stopped: {exc}")
         else:
             log.error("control loop stopped: %r", exc, exc_info=exc)
             self._emergency(f"control loop stopped: {exc!r}")
+        self.failure = exc
 
     def wait_ticks(self, n: int = 1) -> None:
         """Let `n` whole ticks go out (e.g. so zero torque has been sent)."""
