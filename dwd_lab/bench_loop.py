@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from runtime.core.errors import ConfigError, DwdError
+from runtime.core.notes import Note
 from runtime.model.catalog import Catalog
 from runtime.operator.commands import execute
 from runtime.recording import Recorder
@@ -92,8 +93,33 @@ def run_rate(rate_hz: float, seconds: float, generated: Path, arm: str, ee: str,
             print(f"{rate_hz:6.0f} Hz: not run: {e}", file=sys.stderr, flush=True)
         return [{"rate_hz": rate_hz, "recording": False, "achieved_hz": None,
                  "refused": str(e).removeprefix(f"--rate {rate_hz:g} Hz: ")}]
-    runs = []
-    with open_session(opts, []) as s:
+    runs: list[dict] = []
+    freed: list[str] = []  # why a module left CONTROL (or ATTACH) meanwhile: said with the row
+
+    def sink(n: Note) -> None:
+        if n.kind in ("state", "fault") and "-> FREE" in n.text and "shut-down" not in n.text:
+            freed.append(n.text)
+            print(f"{rate_hz:6.0f} Hz: {n.line()}", file=sys.stderr, flush=True)
+    try:
+        _measure_rate(opts, rate_hz, seconds, arm, ee, record_dir, runs, sink)
+    except DwdError as e:  # a module freed mid-run: the finished rows stay, this one says why
+        runs.append({"rate_hz": rate_hz, "recording": len(runs) > 0, "achieved_hz": None,
+                     "failed": f"{e}" + (f" ({freed[-1]})" if freed else "")})
+    if log:
+        for r in runs:
+            if r["achieved_hz"] is None:
+                print(f"{rate_hz:6.0f} Hz: failed: {r['failed']}", file=sys.stderr, flush=True)
+                continue
+            print(f"{rate_hz:6.0f} Hz{' recorded' if r['recording'] else '         '}: "
+                  f"achieved {r['achieved_hz']} Hz, overruns {100 * r['overrun_ratio']:.2f} %, "
+                  f"tick {r['tick_us_median']} µs median, {r['tick_us_p99']} µs p99",
+                  file=sys.stderr, flush=True)
+    return runs
+
+
+def _measure_rate(opts: RunOptions, rate_hz: float, seconds: float, arm: str, ee: str,
+                  record_dir: Path | None, runs: list[dict], sink: Any) -> None:
+    with open_session(opts, [sink]) as s:
         s.start_thread()
         for name in (arm, ee):
             for line in (f"attach {name}", f"wait engaged {name} 60", f"calibrate {name}",
@@ -117,13 +143,6 @@ def run_rate(rate_hz: float, seconds: float, generated: Path, arm: str, ee: str,
                 s.at_boundary(lambda: (s.loop.observers.remove(recorder.observe),
                                        s.sinks.remove(recorder.note)))
                 recorder.close()
-    if log:
-        for r in runs:
-            print(f"{rate_hz:6.0f} Hz{' recorded' if r['recording'] else '         '}: "
-                  f"achieved {r['achieved_hz']} Hz, overruns {100 * r['overrun_ratio']:.2f} %, "
-                  f"tick {r['tick_us_median']} µs median, {r['tick_us_p99']} µs p99",
-                  file=sys.stderr, flush=True)
-    return runs
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -153,18 +172,21 @@ def main(argv: list[str] | None = None) -> int:
         runs = [run for r in rates for run in run_rate(r, args.seconds, args.generated, arm,
                                                         ee, not args.json, record_dir,
                                                         args.bus, as_built_from(args))]
+    failed = any("failed" in r for r in runs)
     if args.json:
         print(json.dumps({"modules": [arm, ee], "runs": runs}, indent=1))
-        return 0
+        return 1 if failed else 0
     print(f"{'rate Hz':>8s} {'recorded':>9s} {'achieved':>9s} {'overruns':>9s} "
           f"{'tick µs median':>15s} {'p99':>7s} {'max':>8s}")
     for r in runs:
         if r["achieved_hz"] is None:
-            print(f"{r['rate_hz']:8.0f}  not run: {r['refused']}")
+            print(f"{r['rate_hz']:8.0f}  " + (f"not run: {r['refused']}" if "refused" in r
+                                             else f"failed: {r['failed']}"))
             continue
         print(f"{r['rate_hz']:8.0f} {'yes' if r['recording'] else 'no':>9s} "
               f"{r['achieved_hz']:9.1f} {100 * r['overrun_ratio']:8.2f}% "
               f"{r['tick_us_median']:15.1f} {r['tick_us_p99']:7.1f} {r['tick_us_max']:8.0f}"
               f"   process CPU {r['process_cpu_us_per_tick']:.0f} µs/tick, load "
               f"{r['load_average_1min']:g}")
-    return 0 if all(np.isfinite(r["tick_us_median"]) for r in runs if r["achieved_hz"]) else 1
+    return 1 if failed or not all(np.isfinite(r["tick_us_median"]) for r in runs
+                                  if r["achieved_hz"]) else 0
