@@ -330,7 +330,7 @@ class RemoteWorld:
 
 
 class RemoteUnit:
-    """The fault hooks of `can_interface.SimUnit`, as calls: `motors[id].faults.x = v` etc."""
+    """The fault hooks of `sim_unit.SimUnit`, as calls: `motors[id].faults.x = v` etc."""
 
     def __init__(self, bus: SimClientBus) -> None:
         self._bus = bus
