@@ -60,4 +60,4 @@ def test_an_exception_in_the_loop_stops_the_motors_and_exits_1(bus, tmp_path, mo
         assert frames[-2][1] < 1e-3  # zero torque (and no velocity loop) before stop
     back = read_back(rrd)
     assert back.error is None and back.ticks >= 300
-    assert back.logged("control loop stopped"), err
+    assert back.logged("control loop stopped"), (err, back.log)

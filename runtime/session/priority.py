@@ -23,5 +23,6 @@ GIL_SWITCH_S = 2e-4
 def claim_realtime() -> None:
     """Ready the calling (loop) thread for real time (call it from that thread)."""
     sys.setswitchinterval(GIL_SWITCH_S)
-    gc.collect()
+    # no gc.collect() first: the motors are armed (their canTimeout runs) by now, and in a
+    # large process (a test run) a full collection took long enough for it to fire
     gc.freeze()  # the loaded modules and the session are never walked by the collector again

@@ -175,12 +175,16 @@ class Session:
         module FREE); `failure` keeps it for the operator's one line. It is set last: a
         thread waiting on it (the script, the console) then closes the session only after the
         FREE notes went to every sink (the recording's text log among them)."""
+        said = f"control loop stopped: {exc}" if isinstance(exc, DwdError) else (
+            f"control loop stopped: {exc!r}")
         if isinstance(exc, DwdError):  # the operator's: the FREE notes and the CLI say it
-            log.info("control loop stopped: %s", exc)
-            self._emergency(f"control loop stopped: {exc}")
+            log.info("%s", said)
         else:
-            log.error("control loop stopped: %r", exc, exc_info=exc)
-            self._emergency(f"control loop stopped: {exc!r}")
+            log.error("%s", said, exc_info=exc)
+        self._emergency(said)
+        # the loop's own line too: modules already FREE (or none attached) get no FREE note,
+        # and the recording must still say why the loop ended
+        self.say("loop", "loop_stopped", said, Level.ERROR)
         self.failure = exc
 
     def wait_ticks(self, n: int = 1) -> None:
