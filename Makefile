@@ -27,10 +27,12 @@ generate: $(STAMP)
 demo: $(STAMP) generate
 	$(VENV)/bin/dwd demo
 
-# The fast suite (the default); test-all adds the slow tests (what CI runs).
+# The fast suite (the default) on every core (pytest-xdist; JOBS=0 runs it in one process);
+# test-all adds the slow tests, one at a time (what CI runs).
+JOBS ?= auto
 test: $(STAMP) generate
 	$(PY) -m ruff check .
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(JOBS) --dist worksteal
 
 test-slow: $(STAMP) generate
 	$(PY) -m pytest -m slow

@@ -37,13 +37,19 @@ def ee_slot_for(compiled: dict, name: str) -> int | None:
 
 @pytest.fixture(scope="session")
 def generated() -> Path:
-    """Run the build step (a no-op when up to date) and return the generated folder."""
+    """Run the build step (a no-op when up to date) and return the generated folder.
+
+    Under pytest-xdist every worker runs it; a lock file lets one build at a time."""
+    import fcntl
+
     from dwd_codegen.cli import main
 
     cwd = os.getcwd()
     os.chdir(ROOT)
     try:
-        assert main(["generate"]) == 0
+        with open(ROOT / ".pytest-generate.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            assert main(["generate"]) == 0
     finally:
         os.chdir(cwd)
     return GENERATED

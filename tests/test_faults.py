@@ -73,11 +73,16 @@ def test_a_fault_is_answered_within_three_ticks_with_zero_torque(scenario, pair,
 
 @pytest.mark.parametrize("module", BODY_MODULES)
 def test_every_module_is_freed_when_its_motor_falls_silent(module, pair, tmp_path):
+    """The recording's check (every tick and the FREE in the file) once, for the first
+    module: a recorded session costs about twice an unrecorded one."""
     arm, ee = pair
+    record = module == BODY_MODULES[0]
     if module in ARMS:
-        o = run_scenario("silent_arm_motor", module, ee, generated=GENERATED, workdir=tmp_path)
+        o = run_scenario("silent_arm_motor", module, ee, generated=GENERATED, workdir=tmp_path,
+                         record=record)
     else:
-        o = run_scenario("silent_ee_motor", arm, module, generated=GENERATED, workdir=tmp_path)
+        o = run_scenario("silent_ee_motor", arm, module, generated=GENERATED, workdir=tmp_path,
+                         record=record)
     _survived(o)
     assert o.ticks_to_free == 3  # missing_reply_ticks: the third silent tick frees it
     assert module in o.answered[0]

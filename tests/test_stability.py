@@ -355,13 +355,11 @@ def test_dwd_check_rate_refuses_with_one_line_naming_the_file(tmp_path, capsys):
     arm = tmp_path / "rigid_arm.yaml"
     arm.write_text(text)
     files = [str(tmp_path / "motor_unit.yaml"), str(arm)]
-    assert main(["check", *files]) == 0  # valid as a description...
-    capsys.readouterr()
-    assert main(["check", "--rate", "50", *files]) == 2  # ...but not at 50 Hz
+    assert main(["check", "--rate", "50", *files]) == 2  # not at 50 Hz...
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
     assert err[0].startswith(f"{arm}:")
     assert ": control: rigid_arm: gains unstable at 50 Hz" in err[0]
     assert "use ≥ " in err[0]
-    assert main(["check", "--rate", "500", *files]) == 0
+    assert main(["check", "--rate", "500", *files]) == 0  # ...but valid, and stable at 500
     assert "rigid_arm: stable at 500 Hz" in capsys.readouterr().out

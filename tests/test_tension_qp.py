@@ -9,7 +9,9 @@ from scipy.optimize import lsq_linear
 
 from tests.conftest import BODY_MODULES
 
-N_INSTANCES = 10_000
+#: instances against BVLS: 1,000 in the fast suite, 10,000 under `-m slow` (same seed, a superset)
+COUNTS = [pytest.param(1_000, id="1000"),
+          pytest.param(10_000, id="10000", marks=pytest.mark.slow)]
 
 
 def reference(G, tau, lam, f_min, f_max):
@@ -51,10 +53,11 @@ def rigid_qp(generated):
         yield m["tension_qp"]
 
 
-def test_generated_qp_matches_bvls_on_10000_instances(rigid_qp):
+@pytest.mark.parametrize("n_instances", COUNTS)
+def test_generated_qp_matches_bvls_on_random_instances(rigid_qp, n_instances):
     rng = np.random.default_rng(2024)
     active = 0
-    for _ in range(N_INSTANCES):
+    for _ in range(n_instances):
         G, tau, lam, f_min, f_max = random_instance(rng, 3, 2)
         f, unmet, ok = (np.array(o, copy=True) for o in rigid_qp(G, tau, lam, f_min, f_max))
         f_ref = reference(G, tau, lam, f_min, f_max)
@@ -64,7 +67,7 @@ def test_generated_qp_matches_bvls_on_10000_instances(rigid_qp):
         assert err <= 1e-6, (G, tau, lam, f_min, f_max, f, f_ref)
         assert ok[0] == 1.0, (G, tau, lam, f_min, f_max, f, f_ref)
         active += np.any(np.isclose(f_ref, f_min) | np.isclose(f_ref, f_max))
-    assert active > N_INSTANCES // 4  # the set really exercises active bounds
+    assert active > n_instances // 4  # the set really exercises active bounds
 
 
 def symbolic_qp(nw, nq):
