@@ -123,11 +123,8 @@ def read_components(path: Path, entity: str, component: str) -> list[tuple[float
 
 
 def blueprint_views(path: Path) -> set[tuple[str, str, str]]:
-    """(class, name, origin) of every view in the file's fullest blueprint.
-
-    A session sends a new blueprint as modules come, each covering every module so far: the
-    last one sent (the viewer's active one) is the one with the most views.
-    """
+    """(class, name, origin) of every view in the file's fullest blueprint (a finished
+    recording has one; a .rbl is one)."""
     reader = RrdReader(path)
     return max((_views(reader, store) for store in reader.blueprints()), key=len)
 

@@ -167,9 +167,15 @@ def test_one_row_per_group_of_ticks_keeps_the_last_tick_and_the_groups_extremes(
     assert resid[times[0]] == pytest.approx(0.4)  # a SAMPLE column: the group's last tick
 
 
+ONE_ARM = [{"name": "a", "kind": "arm", "masters": ["q"], "wires": ["w"], "motors": ["m1"],
+            "units": ["rad"]}]
+
+
 def test_a_killed_writer_leaves_a_readable_file_and_the_loop_goes_on(tmp_path, caplog):
+    """...and its first blueprint beside it (x.rbl), which `dwd view` opens with it."""
     path = tmp_path / "killed.rrd"
     with caplog.at_level(logging.WARNING), Recorder.open(path) as rec:
+        rec.layout(ONE_ARM, ["m1"])
         block = rec.scalars("x", ["v"])
         for k in range(500):
             block.row[0] = k
@@ -186,6 +192,26 @@ def test_a_killed_writer_leaves_a_readable_file_and_the_loop_goes_on(tmp_path, c
     assert len([r for r in caplog.records if "writer process stopped" in r.message]) == 1
     got = read_scalars(path, "/x/v")
     assert sorted(got.values()) == list(range(500))
+    spare = paths.first_blueprint_file(path)
+    assert ("TimeSeries", "q (rad)", "/a/joints/q") in blueprint_views(spare)
+
+
+def test_a_finished_file_holds_one_blueprint_the_last_layouts(tmp_path):
+    """The viewer shows the last blueprint store in a file and `rerun rrd optimize` reorders
+    stores: so a finished file has exactly one, for every module attached, and no spare."""
+    from rerun.chunk import RrdReader
+
+    path = tmp_path / "finished.rrd"
+    with Recorder.open(path) as rec:
+        rec.layout(ONE_ARM, ["m1"])
+        rec.end_tick(0.0)
+        assert rec.sync() and paths.first_blueprint_file(path).is_file()
+        rec.layout([*ONE_ARM, {**ONE_ARM[0], "name": "b", "kind": "end_effector"}], ["m1"])
+        rec.end_tick(1e-3)
+    assert len(list(RrdReader(path).blueprints())) == 1
+    origins = {origin for _, _, origin in blueprint_views(path)}
+    assert {"/a/joints/q", "/b/joints/q"} <= origins
+    assert not paths.first_blueprint_file(path).exists()
 
 
 def test_a_stalled_writer_costs_ticks_not_waits(tmp_path, caplog):

@@ -158,10 +158,13 @@ def test_the_blueprint_has_a_tab_for_every_module_attached(recorded):
     assert {"/log", "/world", "/phases"} <= origins
 
 
-def test_the_file_holds_the_first_and_the_last_blueprint_only(recorded):
-    """Each blueprint is a store the viewer loads whole: one as modules come made half a demo's
-    file; the first (a file cut short still opens on it) and the session's last are kept."""
+def test_the_file_holds_the_sessions_last_blueprint_only(recorded):
+    """Each blueprint is a store the viewer loads whole (one as modules came made half a
+    demo's file), and the viewer shows the one that comes last: one, the session's last."""
     from rerun.chunk import RrdReader
 
+    from runtime.recording import paths
+
     path, *_ = recorded
-    assert 1 <= len(list(RrdReader(path).blueprints())) <= 2
+    assert len(list(RrdReader(path).blueprints())) == 1
+    assert not paths.first_blueprint_file(path).exists()

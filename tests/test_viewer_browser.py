@@ -122,7 +122,7 @@ def test_the_web_viewer_shows_the_recording_and_its_blueprint(generated, tmp_pat
                                "--grpc-port", "0"], stdout=subprocess.PIPE, text=True)
     try:
         line = server.stdout.readline()
-        found = re.search(r"http://127\.0\.0\.1:(\d+)/\?url=\S+%3A(\d+)%2Fproxy", line)
+        found = re.search(r"http://127\.0\.0\.1:(\d+)/\?url=\S+%3A(\d+)%2Frelay", line)
         assert found, line
         url, ports = found.group(0), (int(found.group(1)), int(found.group(2)))
         for port in ports:  # both servers on the loopback interface only

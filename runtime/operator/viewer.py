@@ -29,6 +29,7 @@ from typing import TextIO
 from urllib.parse import quote
 
 from runtime.core.errors import ConfigError
+from runtime.recording.paths import first_blueprint_file
 
 PROG = "dwd view"
 HOST = "127.0.0.1"
@@ -56,9 +57,15 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="port the recording is served on (default 9876; 0: any free port)")
 
 
+#: where `rerun --serve-web` serves the recording to the page (rerun 0.47 calls it `relay`;
+#: earlier releases `proxy`, which it no longer answers: the page then shows its welcome
+#: screen). tests/test_viewer.py compares it with the URL rerun itself prints.
+RELAY_PATH = "relay"
+
+
 def web_url(web_port: int, grpc_port: int) -> str:
-    return f"http://{HOST}:{web_port}/?url=" + quote(f"rerun+http://{HOST}:{grpc_port}/proxy",
-                                                     safe="")
+    relay = f"rerun+http://{HOST}:{grpc_port}/{RELAY_PATH}"
+    return f"http://{HOST}:{web_port}/?url=" + quote(relay, safe="")
 
 
 def _rerun() -> list[str]:
@@ -98,6 +105,17 @@ def check_recording(path: Path) -> str | None:
     if not head.startswith(RRD_MAGIC):
         return f"{path}: not a rerun recording (.rrd); record one with `dwd run`"
     return None
+
+
+def cut_short_blueprint(path: Path) -> tuple[Path, ...]:
+    """The first blueprint beside a recording whose writer did not finish it (a finished
+    file holds its own and the spare is gone), said so; () otherwise."""
+    spare = first_blueprint_file(path)
+    if not spare.is_file():
+        return ()
+    print(f"{PROG}: {path} was not finished by its writer (no blueprint of its own): "
+          f"opening it with its first layout, {spare}", file=sys.stderr)
+    return (spare,)
 
 
 def total_memory_bytes() -> int:
@@ -147,7 +165,7 @@ def _exit_on_sigterm(signum: int, frame: object) -> None:
 
 
 def serve_web(path: Path, web_port: int, grpc_port: int, out: TextIO | None = None,
-              limit_bytes: int | None = None) -> int:
+              limit_bytes: int | None = None, extra: tuple[Path, ...] = ()) -> int:
     out = out or sys.stdout
     web_port = web_port or _free_port()
     grpc_port = grpc_port or _free_port()
@@ -160,8 +178,9 @@ def serve_web(path: Path, web_port: int, grpc_port: int, out: TextIO | None = No
     env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}
     limit = [] if limit_bytes is None else ["--server-memory-limit", _mib(limit_bytes)]
     proc = subprocess.Popen(
-        [*_rerun(), str(path), "--serve-web", "--bind", HOST, "--port", str(grpc_port),
-         "--web-viewer-port", str(web_port), *limit], env=env, stdin=subprocess.DEVNULL)
+        [*_rerun(), str(path), *map(str, extra), "--serve-web", "--bind", HOST, "--port",
+         str(grpc_port), "--web-viewer-port", str(web_port), *limit], env=env,
+        stdin=subprocess.DEVNULL)
     try:
         while not (_listening(web_port) and _listening(grpc_port)):
             if proc.poll() is not None:
@@ -184,14 +203,15 @@ def serve_web(path: Path, web_port: int, grpc_port: int, out: TextIO | None = No
                 proc.wait()
 
 
-def view_native(path: Path, limit_bytes: int | None = None) -> int:
+def view_native(path: Path, limit_bytes: int | None = None, extra: tuple[Path, ...] = ()
+                ) -> int:
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         print(f"{PROG}: no display here (DISPLAY and WAYLAND_DISPLAY are unset); use "
               f"`dwd view {path} --web` and open the URL it prints", file=sys.stderr)
         return 2
     try:
         limit = [] if limit_bytes is None else ["--memory-limit", _mib(limit_bytes)]
-        return subprocess.call([*_rerun(), str(path), *limit])
+        return subprocess.call([*_rerun(), str(path), *map(str, extra), *limit])
     except KeyboardInterrupt:
         return 0
 
@@ -215,10 +235,12 @@ def run(args: argparse.Namespace) -> int:
     if problem:
         print(f"{PROG}: {problem}", file=sys.stderr)
         return 2
+    extra = cut_short_blueprint(args.file)
     try:
         if args.web:
-            return serve_web(args.file, args.web_port, args.grpc_port, limit_bytes=limit)
-        return view_native(args.file, limit)
+            return serve_web(args.file, args.web_port, args.grpc_port, limit_bytes=limit,
+                             extra=extra)
+        return view_native(args.file, limit, extra)
     except ConfigError as e:
         print(f"{PROG}: {e}", file=sys.stderr)
         return 2

@@ -20,6 +20,7 @@ of what a scalar costs in a rerun file.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 JOINT_FIELDS = ("q_ref", "q_hat", "q_true")
 ERROR_FIELDS = ("qhat_minus_q", "qref_minus_qhat")  # q̂ − q (simulation), q_ref − q̂
@@ -33,6 +34,15 @@ PHASES = "/phases"
 LOOP = "/loop"
 MOTORS = "/motors"
 WORLD = "/world"
+
+
+def first_blueprint_file(recording: str | Path) -> Path:
+    """Where a recording's first blueprint waits while the file is written (`x.rrd` →
+    `x.rbl`). A finished file holds its last blueprint only (the viewer activates whichever
+    blueprint store comes last in a file, and `rerun rrd optimize` reorders stores), so the
+    first one stays outside it: a file cut short opens on it (`dwd view` passes it along),
+    and it is removed once the file is finished."""
+    return Path(recording).with_suffix(".rbl")
 
 
 def entity(*parts: str) -> str:

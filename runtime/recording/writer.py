@@ -8,10 +8,13 @@ a kill of this process loses at most the last second; `FLUSH` (the control
 side's `sync`) writes what is held. Events, states and 3D drawings are logged
 one by one (they come at a few per tick at most) and batched by rerun. The
 stream ends at end of file on the command pipe: then the file is finished
-(footer and all), optimized by rerun's own `rerun rrd optimize` (chunks merged
-to a few hundred rows each, the blueprints first, so a viewer opens on the
-last layout at once; written beside it, then renamed over it, so a reader
-sees the whole file either way) and the process exits.
+(footer and all, and the session's last blueprint: a tab for every module
+attached in it), optimized by rerun's own `rerun rrd optimize` (chunks merged
+to a few hundred rows each, the blueprint first, so a viewer opens on it at
+once; written beside it, then renamed over it, so a reader sees the whole file
+either way) and the process exits. While the file is written, the first
+layout's blueprint waits beside it (`paths.first_blueprint_file`) for a file
+cut short; it is removed once the file is finished.
 
 It ignores Ctrl-C (the control process closes it); SIGTERM makes it finish
 the file with what it has received and exit.
@@ -75,9 +78,11 @@ class Writer:
     """Turns the control side's messages into rerun calls on one recording stream."""
 
     def __init__(self, rec: rr.RecordingStream, timeline: str, slots: tp.SlotFile | None,
-                 ret_fd: int, path: str | None = None) -> None:
+                 ret_fd: int, path: str | None = None, application_id: str = "dwd") -> None:
         self.rec, self.timeline, self.slots, self.ret_fd = rec, timeline, slots, ret_fd
-        self.path = path
+        self.path, self.application_id = path, application_id
+        self.first_blueprint: Path | None = None  # the file beside it, once written
+        self._first_tried = False
         self._sizes = [0, 0]  # the file's size after the last two blocks
         self._schemas: dict[int, _Schema] = {}
         self._held: tuple[_Schema, WindowBuffer] | None = None
@@ -86,7 +91,6 @@ class Writer:
         self._drawn: dict[str, list] = {}
         self._documents: list[str] = []
         self._last_layout: RecordingLayout | None = None
-        self._sent_blueprint: tuple | None = None  # (layout, documents) of the one sent last
         self._states: set[str] = set()
 
     def handle(self, kind: int, payload: bytes) -> None:
@@ -243,28 +247,38 @@ class Writer:
                 strips=[points[list(idx)] for _, idx in drawn]))
 
     def _layout(self, layout: RecordingLayout) -> None:
-        """The first layout's blueprint at once (a file cut short still opens on one); later
-        ones wait for `finish_blueprint`: every blueprint is a store of its own that the
-        viewer loads whole, and nine of them made up half the demo's file."""
-        self._last_layout = layout
-        if self._sent_blueprint is None and layout.modules:
-            self._send_blueprint()
-
-    def _send_blueprint(self) -> None:
-        assert self._last_layout is not None
-        if self._sent_blueprint is None:
+        """The first layout's blueprint at once, beside the file (a file cut short still
+        opens on it); the last one goes into the file when it is finished: every blueprint
+        is a store of its own that the viewer loads whole (nine of them made up half the
+        demo's file), and of two in one file the viewer shows whichever comes last."""
+        if self._last_layout is None:
             self.rec.log(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self._sent_blueprint = (self._last_layout, tuple(self._documents))
-        self.rec.send_blueprint(blueprint(self._last_layout, self.timeline,
-                                          tuple(self._documents)),
-                                make_active=True, make_default=True)
+        if self.path is not None and layout.modules and not self._first_tried:
+            self._first_tried = True
+            first = paths.first_blueprint_file(self.path)
+            try:
+                self._blueprint(layout).save(self.application_id, first)
+                self.first_blueprint = first
+            except Exception as e:  # the recording itself goes on; only the spare is lost
+                log.warning("cannot write %s (%s): a file cut short will open without its "
+                            "blueprint", first, e)
+        self._last_layout = layout
+
+    def _blueprint(self, layout: RecordingLayout) -> Any:
+        return blueprint(layout, self.timeline, tuple(self._documents))
 
     def finish_blueprint(self) -> None:
-        """The session's last layout (every module attached in it) and its documents, sent
-        when the file is finished if it is not the one sent first."""
-        if self._last_layout is not None and \
-                self._sent_blueprint != (self._last_layout, tuple(self._documents)):
-            self._send_blueprint()
+        """The session's last layout (every module attached in it) and its documents, into
+        the file as it is finished: the file's one blueprint."""
+        if self._last_layout is not None:
+            self.rec.send_blueprint(self._blueprint(self._last_layout), make_active=True,
+                                    make_default=True)
+
+    def drop_first_blueprint(self) -> None:
+        """The file is finished with its own blueprint: the spare beside it goes."""
+        if self.first_blueprint is not None:
+            self.first_blueprint.unlink(missing_ok=True)
+            self.first_blueprint = None
 
 
 def rerun_exe() -> str | None:
@@ -339,9 +353,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(format="dwd recorder (writer): %(message)s", level=logging.WARNING)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _stop)
-    # ordinary priority: the loop's thread runs SCHED_FIFO where it may (runtime/session/
-    # priority.py) and wins the CPU anyway; niced, this process starved on a busy machine
-    # (at load 11 on two cores it fell 990 of 3851 ticks behind) and dropped rows
+    # ordinary priority: niced, this process starved on a busy machine (at load 11 on two
+    # cores it fell 990 of 3851 ticks behind) and dropped rows
     slots = (tp.SlotFile(args.shm_fd, args.slots, args.rows, args.columns)
              if args.shm_fd is not None else None)
     # the writer flushes once per window of the timeline: rerun's batcher is not to cut the
@@ -358,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.recording_name:
         rec.send_recording_name(args.recording_name)
     os.write(args.ret_fd, bytes([tp.READY]))
-    writer = Writer(rec, args.timeline, slots, args.ret_fd, args.path)
+    writer = Writer(rec, args.timeline, slots, args.ret_fd, args.path, args.application_id)
     try:
         with os.fdopen(args.cmd_fd, "rb", buffering=1 << 20) as stream:
             for kind, payload in read_messages(stream):
@@ -367,15 +380,19 @@ def main(argv: list[str] | None = None) -> int:
         log.warning("SIGTERM: finishing %s with what was received", args.path)
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # let the file be finished
+        finished = False
         try:
             writer.write_held()
             writer.finish_blueprint()
             rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+            finished = True
         except RuntimeError as e:
             writer._give_up(str(e))
         rec.disconnect()
     if not args.no_optimize:
         optimize(args.path)
+    if finished:
+        writer.drop_first_blueprint()
     return 0
 
 
