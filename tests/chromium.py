@@ -11,7 +11,9 @@ import base64
 import contextlib
 import itertools
 import json
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import time
@@ -45,7 +47,8 @@ class Chromium:
         self._proc = subprocess.Popen(
             [exe, *FLAGS, f"--user-data-dir={self._profile.name}", "--remote-debugging-port=0",
              f"--window-size={width},{height}", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=self._log, stdin=subprocess.DEVNULL)
+            stdout=subprocess.DEVNULL, stderr=self._log, stdin=subprocess.DEVNULL,
+            start_new_session=True)  # its renderer, GPU and zygote processes: one group
         port = self._devtools_port()
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/json") as r:
             page = next(t for t in json.load(r) if t["type"] == "page")
@@ -106,8 +109,16 @@ class Chromium:
             except subprocess.TimeoutExpired:
                 self._proc.kill()
                 self._proc.wait()
+            # its helper processes may still be writing the profile: end the whole group
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self._proc.pid, signal.SIGKILL)
             self._log.close()
-            self._profile.cleanup()
+            for _ in range(50):
+                try:
+                    self._profile.cleanup()
+                    break
+                except OSError:  # a helper's last write between the kill and the removal
+                    time.sleep(0.1)
 
     def __enter__(self) -> Chromium:
         return self

@@ -31,9 +31,7 @@ EXPECTED_VIEWS = {
     ("TimeSeries", "estimator residual (m)", "/rigid_arm/estimator"),
     ("TimeSeries", "estimator iterations", "/rigid_arm/estimator"),
     ("TimeSeries", "unmet torque (N·m)", "/parallel_gripper/qp"),
-    ("StateTimeline", "rigid_arm state", "/rigid_arm/state"),
-    ("StateTimeline", "parallel_gripper state", "/parallel_gripper/state"),
-    ("StateTimeline", "phases", "/phases"),
+    ("StateTimeline", "phases and states", "/"),
     ("3D", "3D (m)", "/world"),
     ("TimeSeries", "loop timing (µs)", "/loop"),
     ("TextLog", "log", "/log"),
@@ -141,6 +139,25 @@ def _views(reader: RrdReader, store: object) -> set[tuple[str, str, str]]:
                 views[chunk.entity_path][key] = batch.column(key).to_pylist()[-1][0]
     return {(v["ViewBlueprint:class_identifier"], v.get("ViewBlueprint:display_name", ""),
              v["ViewBlueprint:space_origin"]) for v in views.values()}
+
+
+def view_contents(path: Path, name: str) -> list[str]:
+    """The content queries of the view called `name` in the file's fullest blueprint."""
+    reader = RrdReader(path)
+    best: list[str] = []
+    for store in reader.blueprints():
+        ids, queries = set(), {}
+        for chunk in reader.stream(store=store).to_chunks():
+            batch = chunk.to_record_batch()
+            if "ViewBlueprint:display_name" in batch.schema.names and \
+                    batch.column("ViewBlueprint:display_name").to_pylist()[-1] == [name]:
+                ids.add(chunk.entity_path)
+            if chunk.entity_path.endswith("/ViewContents"):
+                queries[chunk.entity_path.removesuffix("/ViewContents")] = \
+                    batch.column("ViewContents:query").to_pylist()[-1]
+        found = [q for i in ids for q in queries.get(i, [])]
+        best = found if len(found) > len(best) else best
+    return best
 
 
 def read_properties(path: Path) -> dict[str, dict[str, object]]:

@@ -23,6 +23,7 @@ from tests.rrd_read import (
     read_rows,
     read_series,
     values_at,
+    view_contents,
 )
 
 pytestmark = pytest.mark.usefixtures("generated")
@@ -155,7 +156,9 @@ def test_the_blueprint_has_a_tab_for_every_module_attached(recorded):
     origins = {origin for _, _, origin in views}
     assert f"/{arm}/joints/{masters[arm][0]}" in origins
     assert any(o.startswith(f"/{ee}/") for o in origins)  # kept after its detach
-    assert {"/log", "/world", "/phases"} <= origins
+    assert {"/log", "/world"} <= origins
+    timeline = view_contents(path, "phases and states")
+    assert {"/phases", f"/{arm}/state", f"/{ee}/state"} <= set(timeline), timeline
 
 
 def test_the_file_holds_the_sessions_last_blueprint_only(recorded):

@@ -1,6 +1,6 @@
 """The default blueprint: per module a tab (joints and their errors, tensions, lengths and
 residuals, 3D, motors, estimator and QP), a motors tab and a loop tab; below all of them the
-text log beside the phases and every module's state timeline.
+text log beside one timeline of the phases and every module's states.
 
 Built in the writer from the `RecordingLayout` the loop sends when modules are
 attached or detached, and sent into the recording, so `dwd view` opens on it.
@@ -82,12 +82,12 @@ def motors_tab(motors: tuple[str, ...]) -> rrb.Container:
     return rrb.Grid(*views, grid_columns=4, name="motors")
 
 
-def timelines(layout: RecordingLayout) -> rrb.Container:
-    """The phases and every module's states, one strip each, with room for their labels."""
-    views = [rrb.StateTimelineView(origin=paths.PHASES, name="phases")]
-    views += [rrb.StateTimelineView(origin=paths.state(m.name), name=f"{m.name} state")
-              for m in layout.modules]
-    return rrb.Vertical(*views, name="states")
+def timelines(layout: RecordingLayout) -> rrb.StateTimelineView:
+    """The phases and every module's states as rows of one view: a view of its own per
+    strip left each too thin to show its bars once four modules had come."""
+    return rrb.StateTimelineView(
+        origin="/", name="phases and states",
+        contents=[paths.PHASES, *(paths.state(m.name) for m in layout.modules)])
 
 
 def blueprint(layout: RecordingLayout, timeline: str, documents: tuple[str, ...] = ()

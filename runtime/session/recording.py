@@ -265,8 +265,8 @@ class SessionRecorder:
             r.h_in[:] = out.q_hat
             r.h.call()
             r.h_qhat[:] = r.h.outputs[0]
-            r.est[:] = (out.residual_m[0], out.iterations[0], out.converged[0])
-            r.qp[:] = (max(abs(x) for x in out.tau_unmet.tolist()), out.qp_ok[0])
+            r.est[0] = out.residual_m[0]
+            r.extremes()  # iterations, converged, unmet torque, qp_ok
             r.blank = False
         elif not r.blank:  # stopped estimating: gaps in the plots, not stale values
             for a in (r.q_hat, r.f_ref, r.h_qhat, r.est, r.qp):

@@ -35,7 +35,7 @@ from runtime.robot.robot import Robot
 from runtime.robot.safety import SafetyMonitor
 from runtime.robot.states import Request, State
 from runtime.session.loop import ControlLoop
-from runtime.session.priority import claim_realtime
+from runtime.session.loop_thread import ready_loop_thread
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -94,7 +94,7 @@ class Session:
 
     def _run(self) -> None:
         if self.loop.realtime:
-            claim_realtime()
+            ready_loop_thread()
         try:
             while not self._stop.is_set():
                 self._drain()

@@ -20,7 +20,7 @@ import sys
 GIL_SWITCH_S = 2e-4
 
 
-def claim_realtime() -> None:
+def ready_loop_thread() -> None:
     """Ready the calling (loop) thread for real time (call it from that thread)."""
     sys.setswitchinterval(GIL_SWITCH_S)
     # no gc.collect() first: the motors are armed (their canTimeout runs) by now, and in a
