@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -157,33 +158,59 @@ class MujocoPlant:
     def end_effector(self) -> str | None:
         return None if self.layout.ee is None else self.layout.ee.name
 
-    def attach(self, module: str) -> None:
-        """Put a module on: an arm on the motor-arm detacher, an end-effector on the arm."""
+    def build_for(self, change: str, module: str) -> Built | None:
+        """The assembly after `change` ("attach" or "detach") of `module`, compiled without
+        touching this plant, or None if the change would be refused (it then says why).
+
+        MuJoCo's compiler is the slow part of a change (10-30 ms): a hand calls this before
+        it takes `plant_lock`, so the firmware keeps answering meanwhile (it still waits out
+        the compiler's own holds on the interpreter, a few ms each)."""
+        arm, ee = self.layout.arm, self.layout.ee
+        try:
+            files = ModuleFiles.read(self.generated, module)
+        except Exception:  # the change itself reports it, under the lock
+            return None
+        if change == "attach" and files.kind == "arm" and arm is None:
+            target = (files, None)
+        elif change == "attach" and files.kind == "end_effector" and arm and ee is None:
+            target = (arm, files)
+        elif change == "detach" and ee is not None and module == ee.name:
+            target = (arm, None)
+        elif change == "detach" and arm is not None and ee is None and module == arm.name:
+            target = (None, None)
+        else:
+            return None
+        model, layout = compose(self.cfg, self.motor_unit, *target)
+        return Built(target, model, layout, mujoco.MjData(model))
+
+    def attach(self, module: str, built: Built | None = None) -> None:
+        """Put a module on: an arm on the motor-arm detacher, an end-effector on the arm
+        (`built`: the assembly `build_for` compiled, if it still fits)."""
         files = ModuleFiles.read(self.generated, module)
         if files.kind == "arm":
             if self.layout.arm is not None:
                 raise RefusedCommand(f"{self.arm} is attached; detach it before attaching "
                                      f"{module}")
-            self._recompose(files, None)
+            self._recompose(files, None, built=built)
         elif files.kind == "end_effector":
             if self.layout.arm is None:
                 raise RefusedCommand(f"{module} mounts on an arm's arm-ee detacher; attach an "
                                      "arm first")
             if self.layout.ee is not None:
                 raise RefusedCommand(f"{self.end_effector} is attached; detach it first")
-            self._recompose(self.layout.arm, files)
+            self._recompose(self.layout.arm, files, built=built)
         else:
             raise RefusedCommand(f"{module} is a {files.kind}; only arms and end-effectors attach")
         log.info("sim: attached %s at t=%.3f s", module, self.data.time)
 
-    def detach(self, kind: str) -> None:
+    def detach(self, kind: str, built: Built | None = None) -> None:
         """Take off the end-effector ("end_effector") or the arm with anything on it ("arm")."""
         if kind not in ("arm", "end_effector"):
             raise ValueError(f"detach 'arm' or 'end_effector', not {kind!r}")
         if kind == "end_effector" and self.layout.ee is not None:
-            self._recompose(self.layout.arm, None)
+            self._recompose(self.layout.arm, None, built=built)
         elif kind == "arm" and self.layout.arm is not None:
-            self._recompose(None, None)
+            self._recompose(None, None, built=built)
         else:
             raise RefusedCommand(f"nothing to detach: no {kind.replace('_', '-')} attached")
         log.info("sim: detached the %s at t=%.3f s", kind, self.data.time)
@@ -248,11 +275,15 @@ class MujocoPlant:
     # ------------------------------------------------------------------ internals
 
     def _recompose(self, arm: ModuleFiles | None, ee: ModuleFiles | None,
-                   rotor_rad: np.ndarray | None = None) -> None:
-        """Compile the new assembly and carry over what stays: joints, wires, couplings."""
+                   rotor_rad: np.ndarray | None = None, built: Built | None = None) -> None:
+        """Compile the new assembly (or take the one `build_for` compiled for it) and carry
+        over what stays: joints, wires, couplings."""
         old = getattr(self, "model", None)
-        model, layout = compose(self.cfg, self.motor_unit, arm, ee)
-        data = mujoco.MjData(model)
+        if built is not None and built.fits(arm, ee):
+            model, layout, data = built.model, built.layout, built.data
+        else:
+            model, layout = compose(self.cfg, self.motor_unit, arm, ee)
+            data = mujoco.MjData(model)
         if old is not None:
             _copy_state(old, self.data, model, data)
         self.model, self.data, self.layout = model, data, layout
@@ -286,6 +317,20 @@ class MujocoPlant:
         self.paths.refresh_stiffness(d)
         self.paths.refresh_friction(m, d, self.couplings, self.layout, self.paths.tension_list(
             d, self.couplings.engaged("engage_ee")))
+
+
+@dataclass(frozen=True)
+class Built:
+    """An assembly compiled ahead of the change that needs it (`MujocoPlant.build_for`)."""
+
+    modules: tuple[ModuleFiles | None, ModuleFiles | None]  # (arm, end-effector)
+    model: mujoco.MjModel
+    layout: Layout
+    data: mujoco.MjData
+
+    def fits(self, arm: ModuleFiles | None, ee: ModuleFiles | None) -> bool:
+        return tuple(None if f is None else f.name for f in self.modules) == (
+            None if arm is None else arm.name, None if ee is None else ee.name)
 
 
 def _copy_state(m0: mujoco.MjModel, d0: mujoco.MjData, m1: mujoco.MjModel,

@@ -148,6 +148,32 @@ def test_attach_and_detach_keep_what_stays(generated, cfg):
     assert gained.min() > 0.5 * (5 * RADIUS - 0.03) / cfg.motor.rotor_inertia_kg_m2 * 0.1 * 0.5
 
 
+def test_a_change_compiled_ahead_is_the_change_compiled_in_place(generated, cfg):
+    """`build_for` compiles the next assembly before the hand takes the plant's lock; put on
+    with it, the plant runs exactly as one that compiled the change itself (a refused change
+    compiles nothing and is refused by the change, as before)."""
+    a, b = make(generated, cfg), make(generated, cfg)
+    for p in (a, b):
+        p.engage_all()
+        run(p, [25, 5, 5, 0], 0.2)
+    assert a.build_for("attach", "continuum_arm") is None  # an arm is on already
+    assert a.build_for("detach", "parallel_gripper") is None  # not attached
+    a.attach("parallel_gripper", a.build_for("attach", "parallel_gripper"))
+    b.attach("parallel_gripper")
+    for p in (a, b):
+        run(p, [25, 5, 5, 10], 0.2)
+    np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
+    a.detach("end_effector", a.build_for("detach", "parallel_gripper"))
+    b.detach("end_effector")
+    for p in (a, b):
+        run(p, [25, 5, 5, 0], 0.2)
+    np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
+    stale = a.build_for("detach", "rigid_arm")
+    a.attach("parallel_gripper")  # the world changed since: the stale build is not used
+    a.detach("end_effector", stale)
+    assert set(a.truth().modules) == {"rigid_arm"}
+
+
 @pytest.mark.parametrize("module", BODY_MODULES)
 def test_plant_wire_length_is_the_modules_h(generated, cfg, compiled, module):
     """Composed, loaded and moved, the plant's wires still measure exactly the module's H.
