@@ -45,7 +45,7 @@ from runtime.session.opening import (
 )
 from runtime.session.recording import SessionRecorder
 
-RATES_HZ = (500.0, 800.0, 1000.0)
+RATES_HZ = (500.0, 650.0, 800.0, 1000.0)  # 650: about the most one bus carries
 
 
 def _pick(catalog: Catalog) -> tuple[str, str]:
@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     ap.add_argument("--seconds", type=float, default=10.0, help="measured seconds per rate")
     ap.add_argument("--rates", default=",".join(f"{r:g}" for r in RATES_HZ),
-                    help="comma-separated control rates (default 500,800,1000)")
+                    help="comma-separated control rates (default 500,650,800,1000)")
     ap.add_argument("--bus", default="sim-realtime",
                     help="the bus (default sim-realtime; on the robot socketcan:can0)")
     ap.add_argument("--generated", type=Path, default=Path("generated"))

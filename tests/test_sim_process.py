@@ -145,14 +145,20 @@ def test_a_rate_the_bus_cannot_carry_is_refused_with_the_figure():
     import subprocess
     import sys
 
-    from runtime.session.opening import check_bus_rate
+    from runtime.motors.bus_time import max_rate_hz
+    from runtime.session.opening import REPLY_WINDOW, check_bus_rate
     from tests.conftest import ROOT
 
     unit = _unit()
-    check_bus_rate(800.0, unit)
-    with pytest.raises(Exception, match=r"carries at most \d+ ticks a second") as info:
-        check_bus_rate(1000.0, unit)
-    assert f"{len(unit.motors)} motors" in str(info.value)
+    typical_hz, _ = max_rate_hz([(m.can_id, m.ranges) for m in unit.motors], unit.host_id)
+    check_bus_rate(500.0, unit)
+    check_bus_rate(REPLY_WINDOW * typical_hz - 1, unit)
+    # 800 Hz: the eight frames (about 1.17 ms) outlast the tick's reply window (1.0 ms), so
+    # the last motor's reply missed every tick and it went FREE within three
+    for rate in (800.0, 1000.0):
+        with pytest.raises(Exception, match=r"carries at most \d+ ticks a second") as info:
+            check_bus_rate(rate, unit)
+        assert f"{len(unit.motors)} motors" in str(info.value)
     proc = subprocess.run([sys.executable, "-m", "runtime", "run", "--rate", "1000",
                            "--generated", str(GENERATED), "--no-record"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)

@@ -57,6 +57,10 @@ class RunOptions:
         return max(1, math.ceil(self.rate_hz / self.record_hz - 1e-9))
 
 
+#: the share of a period a tick waits for the motors' replies (the rest is the host's)
+REPLY_WINDOW = 0.8
+
+
 def add_run_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--bus", default="sim-realtime", metavar="BUS",
                     help="sim (simulator, lock-step clock), sim-realtime (simulator at "
@@ -65,8 +69,9 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
                          "(socketcan:can0, pcan:PCAN_USBBUS1, slcan:/dev/ttyACM0)")
     ap.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
                     help=f"control rate (default {DEFAULT_RATE_HZ:g} Hz; one 1 Mbit/s bus "
-                         "carries about 850 four-motor ticks a second: a rate above what it "
-                         "carries for the motor-unit's motors is refused with the figure)")
+                         "carries about 680 four-motor ticks a second with the replies in "
+                         "the tick: a rate above what it carries for the motor-unit's "
+                         "motors is refused with the figure)")
     ap.add_argument("--can-log", type=Path, metavar="FILE",
                     help="write every CAN frame (.log candump, .blf, .asc)")
     ap.add_argument("--sim-config", type=Path, metavar="FILE",
@@ -164,7 +169,7 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
         # the unit's own deadline, but never most of a period: a tick that waits longer
         # than that for a silent motor would hold up every other module
         driver = MotorUnitDriver(bus, unit, reply_deadline_s=min(unit.reply_deadline_s,
-                                                                 0.8 * period))
+                                                                 REPLY_WINDOW * period))
         driver.start()
         stack.callback(driver.close)
         robot = Robot(unit, period, settings)
@@ -185,15 +190,20 @@ def open_session(opts: RunOptions, sinks: list[NoteSink],
 
 
 def check_bus_rate(rate_hz: float, unit: MotorUnitConfig) -> None:
-    """Refuse a rate one bus cannot carry: every motor's command and reply, every tick."""
+    """Refuse a rate one bus cannot carry: every motor's command and reply, every tick, the
+    replies within the part of the period a tick waits for them (`REPLY_WINDOW`). Bus time
+    only: the host's receive path comes on top, so the limit is a bound, not a promise."""
     typical_hz, worst_hz = max_rate_hz([(m.can_id, m.ranges) for m in unit.motors],
                                        unit.host_id)
-    if rate_hz > typical_hz:
+    limit_hz = REPLY_WINDOW * typical_hz
+    if rate_hz > limit_hz:
         raise ConfigError(
-            f"--rate {rate_hz:g} Hz: one {BITRATE / 1e6:g} Mbit/s CAN bus carries at most "
-            f"{typical_hz:.0f} ticks a second for the motor-unit's {len(unit.motors)} motors "
-            f"(a command and its reply each, with bit stuffing; {worst_hz:.0f} at the worst "
-            f"stuffing); use --rate {int(typical_hz // 50 * 50)} or less")
+            f"--rate {rate_hz:g} Hz: the motor-unit's {len(unit.motors)} motors' commands and "
+            f"replies take {1e3 / typical_hz:.2f} ms of one {BITRATE / 1e6:g} Mbit/s CAN bus a "
+            f"tick (bit stuffing included; {1e3 / worst_hz:.2f} ms at the worst), and a tick "
+            f"waits at most {100 * REPLY_WINDOW:.0f} % of its period for the replies: the bus "
+            f"carries at most {limit_hz:.0f} ticks a second; use --rate "
+            f"{int(limit_hz // 50 * 50)} or less")
 
 
 def _open_recorder(opts: RunOptions) -> Recorder | None:
