@@ -42,7 +42,7 @@ test-all: test test-slow
 # The web viewer in headless Chromium (Debian's package, installed when missing); not in `test`.
 test-browser: $(STAMP) generate
 	@command -v chromium >/dev/null || { apt-get update && apt-get install -y chromium; }
-	$(PY) -m pytest -m browser tests/test_viewer_browser.py
+	$(PY) -m pytest -m browser -s tests/test_viewer_browser.py
 
 # Before moving the lock: the newest release of every dependency (within pyproject's ranges)
 # in a throw-away copy and venv, the fast suite and the demo; a failure names what differs.
