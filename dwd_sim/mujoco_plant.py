@@ -165,20 +165,16 @@ class MujocoPlant:
         MuJoCo's compiler is the slow part of a change (10-30 ms): a hand calls this before
         it takes `plant_lock`, so the firmware keeps answering meanwhile (it still waits out
         the compiler's own holds on the interpreter, a few ms each)."""
-        arm, ee = self.layout.arm, self.layout.ee
         try:
-            files = ModuleFiles.read(self.generated, module)
-        except Exception:  # the change itself reports it, under the lock
-            return None
-        if change == "attach" and files.kind == "arm" and arm is None:
-            target = (files, None)
-        elif change == "attach" and files.kind == "end_effector" and arm and ee is None:
-            target = (arm, files)
-        elif change == "detach" and ee is not None and module == ee.name:
-            target = (arm, None)
-        elif change == "detach" and arm is not None and ee is None and module == arm.name:
-            target = (None, None)
-        else:
+            if change == "attach":
+                target = self._after_attach(module)
+            elif module == self.end_effector:
+                target = self._after_detach("end_effector")
+            elif module == self.arm and self.end_effector is None:
+                target = self._after_detach("arm")
+            else:
+                return None
+        except (RefusedCommand, ConfigError, OSError):  # the change says it, under the lock
             return None
         model, layout = compose(self.cfg, self.motor_unit, *target)
         return Built(target, model, layout, mujoco.MjData(model))
@@ -186,34 +182,40 @@ class MujocoPlant:
     def attach(self, module: str, built: Built | None = None) -> None:
         """Put a module on: an arm on the motor-arm detacher, an end-effector on the arm
         (`built`: the assembly `build_for` compiled, if it still fits)."""
+        self._recompose(*self._after_attach(module), built=built)
+        log.info("sim: attached %s at t=%.3f s", module, self.data.time)
+
+    def detach(self, kind: str, built: Built | None = None) -> None:
+        """Take off the end-effector ("end_effector") or the arm with anything on it ("arm")."""
+        self._recompose(*self._after_detach(kind), built=built)
+        log.info("sim: detached the %s at t=%.3f s", kind, self.data.time)
+
+    def _after_attach(self, module: str) -> tuple[ModuleFiles | None, ModuleFiles | None]:
+        """(arm, end-effector) once `module` is on, or why it cannot go on."""
         files = ModuleFiles.read(self.generated, module)
         if files.kind == "arm":
             if self.layout.arm is not None:
                 raise RefusedCommand(f"{self.arm} is attached; detach it before attaching "
                                      f"{module}")
-            self._recompose(files, None, built=built)
-        elif files.kind == "end_effector":
+            return files, None
+        if files.kind == "end_effector":
             if self.layout.arm is None:
                 raise RefusedCommand(f"{module} mounts on an arm's arm-ee detacher; attach an "
                                      "arm first")
             if self.layout.ee is not None:
                 raise RefusedCommand(f"{self.end_effector} is attached; detach it first")
-            self._recompose(self.layout.arm, files, built=built)
-        else:
-            raise RefusedCommand(f"{module} is a {files.kind}; only arms and end-effectors attach")
-        log.info("sim: attached %s at t=%.3f s", module, self.data.time)
+            return self.layout.arm, files
+        raise RefusedCommand(f"{module} is a {files.kind}; only arms and end-effectors attach")
 
-    def detach(self, kind: str, built: Built | None = None) -> None:
-        """Take off the end-effector ("end_effector") or the arm with anything on it ("arm")."""
+    def _after_detach(self, kind: str) -> tuple[ModuleFiles | None, ModuleFiles | None]:
+        """(arm, end-effector) once the `kind` is off, or why nothing comes off."""
         if kind not in ("arm", "end_effector"):
             raise ValueError(f"detach 'arm' or 'end_effector', not {kind!r}")
         if kind == "end_effector" and self.layout.ee is not None:
-            self._recompose(self.layout.arm, None, built=built)
-        elif kind == "arm" and self.layout.arm is not None:
-            self._recompose(None, None, built=built)
-        else:
-            raise RefusedCommand(f"nothing to detach: no {kind.replace('_', '-')} attached")
-        log.info("sim: detached the %s at t=%.3f s", kind, self.data.time)
+            return self.layout.arm, None
+        if kind == "arm" and self.layout.arm is not None:
+            return None, None
+        raise RefusedCommand(f"nothing to detach: no {kind.replace('_', '-')} attached")
 
     def engage_all(self) -> None:
         """Engage every feature now, as if ATTACH had finished (tests and benchmarks only)."""

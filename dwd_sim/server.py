@@ -27,7 +27,6 @@ then drops them to reset mode by themselves; the server reports when, and exits.
 from __future__ import annotations
 
 import contextlib
-import gc
 import heapq
 import itertools
 import json
@@ -43,6 +42,7 @@ from typing import Any
 from dwd_sim import sim_wire as w
 from dwd_sim.sim_unit import CLOCKS, SimUnit, plant_factory_named
 from dwd_sim.world import SimWorld
+from runtime.core.interpreter import ready_for_real_time
 from runtime.motors import protocol as p
 from runtime.motors.bus_time import BITRATE, frame_bits
 
@@ -52,7 +52,6 @@ WARN_EVERY_S = 10.0  # the plant's lag behind the wall clock: said at most this 
 STALL_TICKS = 2  # the clock held up longer than this: the host will miss replies
 PRIORITY_FIFO = 10  # real time: SCHED_FIFO, above every ordinary process (root or CAP_SYS_NICE)
 PRIORITY_NICE = -10  # else: ahead of ordinary processes by niceness
-GIL_SWITCH_S = 2e-4  # the bus thread waits at most this for the clock thread's Python
 
 
 def _answer_first() -> None:
@@ -60,12 +59,11 @@ def _answer_first() -> None:
     computer does. Ask the scheduler to run this process before ordinary ones (SCHED_FIFO,
     inherited by the threads started after it; the host's loop too is a real-time task on
     the robot: docs/robot.md), let the bus thread take the interpreter from the clock thread
-    within `GIL_SWITCH_S` (Python's default is 5 ms, more than two periods), and keep the
-    collector from walking the plant's objects mid-tick. Without the right to a real-time
-    class, a negative niceness; without either, ordinary priority, said once."""
-    sys.setswitchinterval(GIL_SWITCH_S)
-    gc.collect()
-    gc.freeze()  # what exists now (the plant, the firmware) is never scanned again
+    within 0.2 ms (`runtime.core.interpreter`; Python's default is 5 ms, more than two
+    periods), and keep the collector from walking the plant's objects mid-tick. Without
+    the right to a real-time class, a negative niceness; without either, ordinary priority,
+    said once."""
+    ready_for_real_time(collect_first=True)  # the plant and the firmware: never scanned again
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PRIORITY_FIFO))
         return

@@ -46,20 +46,18 @@ class SimWorld:
         with self._unit.plant_lock:
             return self._plant.arm, self._plant.end_effector
 
-    def _build_for(self, change: str, module: str) -> Any:
-        """The new assembly compiled before the lock is taken (MuJoCo plants), else None."""
+    def _build_for(self, change: str, module: str) -> tuple[Any, ...]:
+        """(the new assembly,) compiled before the lock is taken (MuJoCo plants), else ()."""
         build = getattr(self._plant, "build_for", None)
-        return None if build is None else build(change, module)
+        built = None if build is None else build(change, module)
+        return () if built is None else (built,)
 
     def attach(self, module: str) -> None:
         """Push a module on: an arm onto the motor-unit, an end-effector onto the arm."""
         built = self._build_for("attach", module)
         with self._unit.plant_lock:
             self._changes += 1
-            if built is None:
-                self._plant.attach(module)
-            else:
-                self._plant.attach(module, built)
+            self._plant.attach(module, *built)
 
     def detach(self, module: str) -> None:
         """Take a module off by name (an arm only once its end-effector is off)."""
@@ -67,13 +65,12 @@ class SimWorld:
         with self._unit.plant_lock:
             self._changes += 1
             arm, ee = self._plant.arm, self._plant.end_effector
-            extra = () if built is None else (built,)
             if module == ee:
-                self._plant.detach("end_effector", *extra)
+                self._plant.detach("end_effector", *built)
             elif module == arm:
                 if ee is not None:
                     raise RefusedCommand(f"{arm} still carries {ee}; take {ee} off first")
-                self._plant.detach("arm", *extra)
+                self._plant.detach("arm", *built)
             else:
                 on = [m for m in (arm, ee) if m] or ["nothing"]
                 raise RefusedCommand(f"{module} is not on the simulated robot "

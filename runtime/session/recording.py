@@ -219,22 +219,28 @@ class SessionRecorder:
         self._loop[2] = self._ticks
         self._ticks += 1
         world = s.world
-        if not rec.records_next:  # a tick folded into the next row: only its extremes count
+        if rec.records_next:
+            self._row(t_s, result, world)
+        else:  # a tick folded into the next row: only its extremes count
             for r in self.modules.values():
                 r.extremes()
-            rec.end_tick(t_s)
-            if self._lockstep and world is not None and rec.records_next:
-                self._truth = world.truth()  # of the next tick's instant (see below)
-            return
-        self._motors[0] = [c.torque_nm for c in robot.commands]
+        rec.end_tick(t_s)
+        if self._lockstep and world is not None and rec.records_next:
+            # lock-step: the plant moves on inside the next tick's exchange, so the truth of
+            # the next recorded tick's instant is read now
+            self._truth = world.truth()
+
+    def _row(self, t_s: float, result: TickResult, world: Any) -> None:
+        """A recorded tick's whole row: motors, every module's signals, the truth, 3D."""
+        self._motors[0] = [c.torque_nm for c in self.s.robot.commands]
         self._fb[:] = [(f.torque_nm, f.position_rad, f.velocity_rad_s, f.temperature_c)
                        for f in result.feedback]
         truth = None
         if world is not None:
             if not self._lockstep:
                 truth = world.truth()  # the reader thread's latest
-            elif self._truth is not None:  # the plant moved on inside last tick's exchange:
-                truth, self._truth = self._truth, None  # the truth read then is this instant
+            elif self._truth is not None:  # read after the last tick: this instant's
+                truth, self._truth = self._truth, None
         fb = self._fb.tolist()
         draw = self._rows % self._draw_every == 0
         self._rows += 1
@@ -242,9 +248,6 @@ class SessionRecorder:
             self._module(r, fb, truth)
             if draw:
                 self._draw(r, t_s)
-        rec.end_tick(t_s)
-        if self._lockstep and world is not None and rec.records_next:
-            self._truth = world.truth()  # every tick is recorded: read each tick
 
     def _module(self, r: _Recorded, fb: list, truth: Any) -> None:
         """Plain floats for a module's few wires: cheaper than numpy's per-call cost."""

@@ -25,6 +25,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from runtime.core.errors import DwdError
+from runtime.core.interpreter import ready_for_real_time
 from runtime.core.notes import Level, Note, NoteSink, Repeats
 from runtime.model.catalog import Catalog
 from runtime.model.module import CompiledModule
@@ -35,7 +36,6 @@ from runtime.robot.robot import Robot
 from runtime.robot.safety import SafetyMonitor
 from runtime.robot.states import Request, State
 from runtime.session.loop import ControlLoop
-from runtime.session.loop_thread import ready_loop_thread
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -94,7 +94,7 @@ class Session:
 
     def _run(self) -> None:
         if self.loop.realtime:
-            ready_loop_thread()
+            ready_for_real_time()
         try:
             while not self._stop.is_set():
                 self._drain()
