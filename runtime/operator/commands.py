@@ -177,7 +177,7 @@ def _calibrate_fit(m: AttachedModule) -> int:
 
 
 def _control_fit(m: AttachedModule) -> int:
-    return 2 if m.state is State.CALIBRATE and m.calibrated else 0
+    return 2 if m.holding_calibration else 0
 
 
 def _request(s: Session, req: Request, args: list[str], force: bool, fit, because: str,

@@ -21,7 +21,7 @@ from runtime.session.session import Session
 
 
 def _fit(m) -> int:
-    return 2 if m.state is State.CALIBRATE and m.calibrated else 0
+    return 2 if m.holding_calibration else 0
 
 
 @command("identify [<module>] [<instance>]", "excite the calibrated module on its stops "
@@ -56,7 +56,7 @@ def do_identify(s: Session, args: list[str]) -> str:
     s.wait_until(lambda: x.finished, x.plan.duration_s + 2.0, "identify")
     state = s.at_boundary(lambda: (m.state, m.calibrated))
     if not x.finished or state != (State.CALIBRATE, True):
-        s.at_boundary(lambda: s.robot.excitations.pop(m.name, None))
+        s.at_boundary(lambda: s.robot.end_excitation(m))  # the estimator's bounds back
         raise RefusedCommand(f"identify {m.name}: stopped before the excitation ended (state "
                              f"{state[0]}); nothing was fitted")
     t, theta, torque = x.arrays()

@@ -110,6 +110,11 @@ class AttachedModule:
         return self.state in (State.CALIBRATE, State.CONTROL)
 
     @property
+    def holding_calibration(self) -> bool:
+        """In CALIBRATE with the calibration finished: ready for CONTROL, or to be excited."""
+        return self.state is State.CALIBRATE and self.calibrated
+
+    @property
     def settled(self) -> bool:
         """Calibration finished, or in CONTROL: no move under way and the estimate is still."""
         if self.state is State.CALIBRATE:

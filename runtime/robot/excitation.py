@@ -190,8 +190,6 @@ class Excitation:
     torque_nm: list[list[float]] = field(default_factory=list)
     finished: bool = False  # the robot has let it go (done, or the module left CALIBRATE)
     bounds: tuple[np.ndarray, np.ndarray] | None = None  # the estimator's, while widened
-    finished: bool = False  # the robot has let it go (done, or the module left CALIBRATE)
-    bounds: tuple[np.ndarray, np.ndarray] | None = None  # the estimator's, while widened
 
     def done(self, t_s: float) -> bool:
         return t_s - self.t0_s >= self.plan.duration_s

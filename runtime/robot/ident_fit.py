@@ -111,7 +111,7 @@ def _fit(x_m: np.ndarray, f_in_n: np.ndarray, keep: np.ndarray | None = None
     mu = 1e-3
     cost = rss(a, b)
     for _ in range(40):
-        J, r = _jacobian(x_m, f_in_n, a, b, sel)
+        J, r, _ = _jacobian(x_m, f_in_n, a, b, sel)
         g = J[:, 2:].T @ r
         H = J[:, 2:].T @ J[:, 2:]
         step = np.linalg.solve(H + mu * np.diag(np.diag(H) + 1e-30), g)
@@ -126,8 +126,7 @@ def _fit(x_m: np.ndarray, f_in_n: np.ndarray, keep: np.ndarray | None = None
             mu *= 8
             if mu > 1e8:
                 break
-    J, r = _jacobian(x_m, f_in_n, a, b, sel)
-    coef, _ = _linear(x_m[sel], play(f_in_n, a, b)[sel])
+    J, r, coef = _jacobian(x_m, f_in_n, a, b, sel)
     rho = _lag1(r)
     inflate = (1.0 + rho) / (1.0 - rho) if rho > 0 else 1.0
     s2 = float(r @ r) / max(n - len(PARAMS), 1) * inflate
@@ -148,9 +147,10 @@ def _offset_only(x_m: np.ndarray, f_in: np.ndarray, compliance: float
 
 
 def _jacobian(x_m: np.ndarray, f_in: np.ndarray, a: float, b: float, sel: Any = slice(None)
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """d(model)/d(c, C, a, b) at the best (c, C) for (a, b), and the residual (x − model),
-    over the samples `sel`. (a, b) by central differences of the play (piecewise smooth)."""
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """d(model)/d(c, C, a, b) at the best (c, C) for (a, b), the residual (x − model) and
+    that (c, C), over the samples `sel`. (a, b) by central differences of the play
+    (piecewise smooth)."""
     t = play(f_in, a, b)
     coef, r = _linear(x_m[sel], t[sel])
     C = coef[1]
@@ -160,7 +160,7 @@ def _jacobian(x_m: np.ndarray, f_in: np.ndarray, a: float, b: float, sel: Any = 
     b_lo = max(b - db, 0.0)
     dt_db = (play(f_in, a, b + db) - play(f_in, a, b_lo)) / (b + db - b_lo)
     J = np.column_stack([np.ones_like(t), -t, -C * dt_da, -C * dt_db])[sel]
-    return J, r
+    return J, r, coef
 
 
 def _lag1(r: np.ndarray) -> float:

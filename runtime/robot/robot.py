@@ -120,11 +120,8 @@ class Robot:
         if x is None:
             return
         c = m.control
-        if not (m.state is State.CALIBRATE and m.calibrated) or x.done(t_s):
-            x.finished = True
-            del self.excitations[m.name]
-            if x.bounds is not None:
-                c.q_lo[...], c.q_hi[...] = x.bounds
+        if not m.holding_calibration or x.done(t_s):
+            self.end_excitation(m)
             return
         if x.bounds is None:
             # pressed onto its stops, the module is where its stops are as built, not where the
@@ -140,6 +137,15 @@ class Robot:
         m.commands[:] = [MotorCommand(float(s * w.radius_m * v), 0.0, kd)
                          for s, v in zip(w.sign, f, strict=True)]
         m.control.sent(f)
+
+    def end_excitation(self, m: AttachedModule) -> None:
+        """Let `m`'s excitation go (done, or stopped): the estimator's bounds as they were."""
+        x = self.excitations.pop(m.name, None)
+        if x is None:
+            return
+        x.finished = True
+        if x.bounds is not None:
+            m.control.q_lo[...], m.control.q_hi[...] = x.bounds
 
     def scatter(self, m: AttachedModule) -> None:
         """Write a module's commands to its motors (and an arm's Bowden motor while bare)."""
