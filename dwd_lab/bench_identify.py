@@ -108,9 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--generated", type=Path, default=Path("generated"))
     args = ap.parse_args(argv)
     try:
-        seeds = [int(x) for part in args.as_built.split(",")
-                 for x in range(int(part.partition("-")[0]),
-                                int(part.partition("-")[2] or part.partition("-")[0]) + 1)]
+        seeds = as_built.parse_seeds(args.as_built)
     except ValueError:
         print(f"{PROG}: --as-built {args.as_built!r}: give seeds like 0-4 or 0,3", file=sys.stderr)
         return 2

@@ -29,6 +29,7 @@ from typing import NoReturn
 from dwd_lab.tracking import PAPER
 from dwd_lab.tracking_run import CONTINUUM, ESTIMATORS, RIGID, guarded_job
 from dwd_lab.tracking_study import model_error_table, rate_table, study_jobs
+from dwd_sim.as_built import parse_seeds
 from runtime.core.errors import DwdError
 
 PROG = "dwd bench tracking"
@@ -121,10 +122,7 @@ def _robots(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[int |
     if args.as_built is None:
         return [None]
     try:
-        seeds: list[int] = []
-        for part in args.as_built.split(","):
-            lo, _, hi = part.partition("-")
-            seeds += list(range(int(lo), int(hi or lo) + 1))
+        seeds = parse_seeds(args.as_built)
     except ValueError:
         ap.error(f"--as-built {args.as_built!r}: give seeds like 0, 0,1,2 or 0-4")
     if not seeds or any(not 0 <= x < 2 ** 32 for x in seeds) or len(seeds) > 1000:

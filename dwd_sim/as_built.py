@@ -225,6 +225,15 @@ def add_arguments(ap: Any) -> None:
                    help="the simulated robot exactly its description (studies)")
 
 
+def parse_seeds(text: str) -> list[int]:
+    """Robot seeds from `0-4`, `0,3` or `0,2-4`; ValueError if it is not such a list."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        seeds += list(range(int(lo), int(hi or lo) + 1))
+    return seeds
+
+
 def chosen(args: Any) -> int | str | None:
     """What `add_arguments` parsed: a seed, "none" (exact) or None (the config's)."""
     return "none" if args.exact_model else args.as_built
