@@ -132,4 +132,10 @@ control:
   # through the lift (true wire tension, dwd_lab's demo phase). L3 = 100 N leaves ≥ 70 N at
   # the hand at 2× friction.
   tension_levels_n: [25, 50, 100]
-  estimator: {rel_tol: 1.0e-9, max_iter: 30}
+  # The wire is mostly the carrying arm's Bowden cable, as the parallel gripper's: at L3 its
+  # stretch (about 2.5 mm at 100 N) closed q̂ onto the stop with the rest unexplained (residual
+  # 1.2 mm, FREE) when the hand closed on nothing. extra_length_m as the parallel gripper's.
+  estimator:
+    rel_tol: 1.0e-9
+    max_iter: 30
+    wire_stretch: {axial_stiffness_n: 28000.0, extra_length_m: 0.69}

@@ -39,10 +39,13 @@ def test_measured_tension_follows_the_true_one_past_the_motors_limit(ee, generat
         i, sign, r = m.wiring.motor_index[0], m.wiring.sign[0], m.wiring.radius_m
         f_max = float(m.wiring.f_max_n[0])
         rows = []
+        freed = []  # the tick it went FREE is still recorded: its pull is what freed it
 
         def watch(t_s, result):
-            if m.state is State.FREE:
+            if freed:
                 return
+            if m.state is State.FREE:
+                freed.append(t_s)
             truth = s.world.truth().modules[ee]
             rows.append((float(s.loop.safety.tension.pull_n[i] * sign),
                          float(truth.wire_tension_n[0]),

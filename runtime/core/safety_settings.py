@@ -43,6 +43,9 @@ class SafetySettings:
     max_residual_m: float = 0.005
     #: ... or the estimator not converged, for this many ticks in a row: that module FREE
     estimator_ticks: int = 3
+    #: both checks above allow the stretch between the tensions applied over this long and
+    #: the one applied now: a wire keeps its old stretch until the rotor has turned
+    tension_step_s: float = 0.05
     #: q̂ pinned at a joint limit while the wires put the pose beyond it by more than this
     #: fraction of the master's range: that module FREE
     limit_margin: float = 0.05
@@ -61,6 +64,7 @@ LIMITS: dict[str, tuple[float, float, bool]] = {
     "overtension_ticks": (1, 50, True),
     "max_residual_m": (1e-5, 0.1, False),
     "estimator_ticks": (1, 100, True),
+    "tension_step_s": (0.0, 1.0, False),
     "limit_margin": (0.0, 1.0, False),
     "saturation_unmet": (0.0, 1000.0, False),
     "saturation_warn_s": (0.01, 600.0, False),
@@ -68,7 +72,7 @@ LIMITS: dict[str, tuple[float, float, bool]] = {
 UNIT_KEYS = frozenset(f.name for f in fields(SafetySettings))
 #: the keys a body module may set for itself (the others are the motors' and the bus's)
 MODULE_KEYS = frozenset({"overtension_margin_n", "overtension_ticks", "max_residual_m",
-                         "estimator_ticks", "limit_margin", "saturation_unmet",
+                         "estimator_ticks", "tension_step_s", "limit_margin", "saturation_unmet",
                          "saturation_warn_s"})
 assert set(LIMITS) == UNIT_KEYS
 

@@ -15,7 +15,8 @@ module freed here sends zero torque on the very next exchange. Thresholds are
   lengths no pose explains: a wire slipped or broke), for `estimator_ticks`:
   that module;
 - q̂ pinned at a joint limit while the wires put the pose beyond it by more
-  than `limit_margin` of the range (a pose no joint can take): that module;
+  than `limit_margin` of the range (a pose no joint can take): that module.
+  Both allow the stretch of a tension step applied within `tension_step_s`;
 - a bus error that loses frames or stops the bus (bus-off, error-passive, a
   receive overflow, `recv` failing, a send that failed): every module. The
   driver goes on sending every tick (zero torque), and the operator is told
@@ -46,7 +47,7 @@ from runtime.motors.events import TickResult
 from runtime.motors.protocol import MotorMode
 from runtime.robot.attached import AttachedModule
 from runtime.robot.robot import Robot
-from runtime.robot.safety_checks import TensionEstimate, beyond_limits
+from runtime.robot.safety_checks import StepStretch, TensionEstimate, beyond_limits
 from runtime.robot.states import Request, State
 
 log = logging.getLogger(__name__)
@@ -104,6 +105,7 @@ class _ModuleWatch:
     #: per wire (motor index, sign, f_max) as plain numbers: the per-tick check is a few
     #: floats, where numpy's per-call overhead would cost more than the arithmetic
     wires: tuple[tuple[int, float, float], ...] = ()
+    steps: StepStretch | None = None  # the tensions applied lately (a step's stretch)
 
 
 class SafetyMonitor:
@@ -134,10 +136,13 @@ class SafetyMonitor:
                 on = {id(x) for x in self.robot.modules}
                 self._watch = {k: v for k, v in self._watch.items() if k in on}
             wiring = m.wiring
+            settings = settings_from(dict(m.body.safety), self.settings)
             w = self._watch[id(m)] = _ModuleWatch(
-                settings_from(dict(m.body.safety), self.settings),
+                settings,
                 wires=tuple((int(i), float(sg), float(f)) for i, sg, f in
-                            zip(wiring.motor_index, wiring.sign, wiring.f_max_n, strict=True)))
+                            zip(wiring.motor_index, wiring.sign, wiring.f_max_n, strict=True)),
+                steps=StepStretch(len(wiring.motor_index), math.ceil(
+                    settings.tension_step_s / self.robot.period_s - 1e-9)))
         return w
 
     # ------------------------------------------------------------------ motors and bus
@@ -236,6 +241,7 @@ class SafetyMonitor:
             w = self.watch(m)
             self._overtension(m, w, t_s)
             if m.stepped and (m.state is State.CONTROL or m.calibrated):
+                w.steps.add(m.control.step.input("f_applied"))
                 if self._estimator(m, w, t_s) or self._limits(m, w, t_s, result):
                     continue
                 if m.state is State.CONTROL:
@@ -263,7 +269,8 @@ class SafetyMonitor:
     def _estimator(self, m: AttachedModule, w: _ModuleWatch, t_s: float) -> bool:
         s, out = w.settings, m.control.out
         residual = float(out.residual_m[0])
-        if out.converged[0] == 1.0 and residual <= s.max_residual_m:
+        if out.converged[0] == 1.0 and (residual <= s.max_residual_m or residual <= (
+                s.max_residual_m + w.steps.allowance_m(m.control))):
             w.estimator.clear()
             return False
         if w.estimator.hit(self.tick) < s.estimator_ticks:
@@ -280,7 +287,7 @@ class SafetyMonitor:
         if float(m.control.out.residual_m[0]) <= LIMIT_CHECK_FROM * s.max_residual_m:
             return False
         theta = np.array([result.feedback[i].position_rad for i in m.wiring.motor_index])
-        past = beyond_limits(m.control, theta)
+        past = beyond_limits(m.control, theta, w.steps)
         if past is None or not past.max() > s.limit_margin:
             return False
         k = int(past.argmax())

@@ -13,6 +13,17 @@ torque its command makes from then on), and dω/dt is the difference of the two
 replies' velocities over the time between them. The gearbox's friction is in
 τ's share too (a few newtons on the 16 mm pulley), well inside any margin.
 
+A tension step. The estimator stretches each wire by the tension its motor
+now applies, but the wire keeps the old tension's stretch until the rotor (most
+of a gripper's inertia) has turned: for about 20 ms after a step the lengths
+are off by the stretch between the two tensions (a gripper opened from its top
+level: 1.5-2.7 mm on the 1 mm limit; docs/safety.md). `StepStretch` keeps the
+tensions applied over the last `tension_step_s`, and the checks allow the
+stretch between those and the one applied now: a tension the controller itself
+commanded, never more. The rotors' motion (`TensionEstimate`) would say the same
+in principle, but it under-reads a step by a third while the reply's latency
+mixes two torques into one interval.
+
 Limits. The estimator holds q̂ inside the joint ranges, so a pose no joint
 can take (a wire that slipped, a turn count lost) shows as q̂ pinned at a
 limit with wire lengths left unexplained. One Gauss-Newton step from q̂ on
@@ -66,12 +77,41 @@ class TensionEstimate:
                 self._omega[i], self._torque[i] = fb.velocity_rad_s, fb.torque_nm
 
 
-def beyond_limits(control: ControlStep, theta: np.ndarray) -> np.ndarray | None:
+class StepStretch:
+    """One module's applied tensions over the last few ticks, and the stretch a step allows."""
+
+    def __init__(self, n_wires: int, ticks: int) -> None:
+        self._f = np.full((max(1, ticks), n_wires), np.nan)
+        self._k = 0
+
+    def add(self, applied: np.ndarray) -> None:
+        """Once per tick the module stepped: the tensions its wires were measured under."""
+        self._f[self._k] = applied
+        self._k = (self._k + 1) % len(self._f)
+
+    def extremes(self, applied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per wire, the least and the greatest tension applied over the window (and now)."""
+        lo = np.fmin(np.nanmin(self._f, axis=0, initial=np.inf), applied)
+        hi = np.fmax(np.nanmax(self._f, axis=0, initial=-np.inf), applied)
+        return lo, hi
+
+    def allowance_m(self, control: ControlStep) -> float:
+        """How far the lengths at q̂ move between the tensions applied now and those applied
+        over the window (the 2-norm, as the estimator's residual)."""
+        q, applied = control.out.q_hat, control.step.input("f_applied")
+        now = control.lengths(q, applied)
+        return max(float(np.linalg.norm(control.lengths(q, f) - now))
+                   for f in self.extremes(applied))
+
+
+def beyond_limits(control: ControlStep, theta: np.ndarray,
+                  steps: StepStretch | None = None) -> np.ndarray | None:
     """Per master, how far past its range (as a share of the range) the wires put the pose.
 
     None when q̂ sits on no limit (then it explains the lengths as well as any
     pose can). One Gauss-Newton step from q̂ on the measured lengths, with G by
-    central differences of the module's own length function.
+    central differences of the module's own length function. With `steps`, the
+    least of the reaches under the tensions applied now and over its window.
     """
     out = control.out
     lo, hi = control.q_lo, control.q_hi
@@ -81,10 +121,17 @@ def beyond_limits(control: ControlStep, theta: np.ndarray) -> np.ndarray | None:
     if not pinned.any():
         return None
     step = control.step
-    f = step.input("f_applied")
+    applied = step.input("f_applied")
     turned = theta - step.input("theta0")
     l_meas = (-control.wiring.radius_m * control.wiring.sign * theta
               - 0.5 * float(step.input("growth")[0]) * turned * turned)
+    tensions = [applied] if steps is None else [applied, *steps.extremes(applied)]
+    return np.min([_past(control, q, l_meas, f, lo, hi, span) for f in tensions], axis=0)
+
+
+def _past(control: ControlStep, q: np.ndarray, l_meas: np.ndarray, f: np.ndarray,
+          lo: np.ndarray, hi: np.ndarray, span: np.ndarray) -> np.ndarray:
+    """Per master, the share of its range the Gauss-Newton step under tensions f lands past."""
     residual = l_meas - control.l0 - control.lengths(q, f)
     eps = 1e-6 * span
     G = np.empty((len(residual), len(q)))

@@ -20,7 +20,7 @@ tension_limit_n: {min: 5.0, max: 450.0}
 rotor_inertia_kg_m2: 1.0e-3
 # The fault reactions (runtime/robot/safety.py): what sends a module to FREE (zero tension). Every
 # key is optional (these are the defaults); a body module's YAML may set the per-module ones
-# (overtension_*, max_residual_m, estimator_ticks, limit_margin, saturation_*) for itself.
+# (overtension_*, max_residual_m, estimator_ticks, tension_step_s, limit_margin, saturation_*) for itself.
 safety:
   missing_reply_ticks: 3      # a motor silent this many ticks in a row: its modules FREE
   bus_silence_s: 0.02         # every motor silent together (the bus or this computer): FREE after this
@@ -29,6 +29,7 @@ safety:
   overtension_ticks: 3        # ... this many ticks in a row: that module FREE
   max_residual_m: 0.005       # wire lengths no pose explains (a slip or a break) ...
   estimator_ticks: 3          # ... or no convergence, this many ticks in a row: FREE
+  tension_step_s: 0.05        # both allow the stretch of a tension applied this recently (a step)
   limit_margin: 0.05          # q̂ pinned at a limit, the pose beyond it by this share of the range
   saturation_unmet: 0.5       # τ_ref unmet by more than this (N m or N) ...
   saturation_warn_s: 1.0      # ... for this long: a warning, counted
