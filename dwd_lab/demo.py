@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from dwd_lab.demo_health import Health
+from dwd_sim.sim_config import SimConfig
 from runtime.core.errors import ConfigError, DwdError
 from runtime.core.exits import run_verb
 from runtime.core.notes import Note
@@ -279,6 +280,12 @@ def run_demo(opts: RunOptions, script: Path, echo: bool = True) -> tuple[int, Gr
     return code, grader
 
 
+def _robot(opts: RunOptions) -> int | str:
+    """The simulated robot the demo ran on: its as-built seed, or "none" (the exact model)."""
+    built = SimConfig.load(opts.sim_config, opts.as_built, run_seed=opts.seed).as_built
+    return "none" if built is None else built.seed
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="dwd demo", description="The paper's reconfiguration scenario on the simulator: "
@@ -302,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
             code, grader = run_demo(opts, args.script or shipped, echo=not args.json)
         rrd = str(opts.record) if opts.record is not None else None
         if args.json:
-            print(json.dumps({"rrd": rrd, "seed": args.seed, "as_built": opts.as_built,
+            print(json.dumps({"rrd": rrd, "seed": args.seed, "as_built": _robot(opts),
                               "health": grader.health.figures(), "phases": [
                 {"name": p.title, "kind": p.kind, "ok": p.ok, "sim_s": p.sim_s,
                  "wall_s": p.wall_s, "reason": p.reason, **p.figures}

@@ -207,7 +207,7 @@ def _answered(s: Session, sc: Scenario, victims: list, other, tracker: Tracker, 
     answers = list(safety.answers)[answers0:]
     out.answered = [f"{a.module}: {a.reason}" for a in answers]
     expected.logged += [a.reason for a in answers] or (
-        ["cannot meet τ_ref"] if not sc.frees else [])
+        ["τ_ref"] if not sc.frees else [])  # cannot meet it, or the module does not follow
     if not sc.frees:
         if answers:
             out.fail(f"a warning-only fault freed {', '.join(a.module for a in answers)}")

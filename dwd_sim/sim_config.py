@@ -21,14 +21,11 @@ from dwd_sim.as_built import AsBuiltSpec, parse_as_built
 from runtime.core.errors import ConfigError
 
 DEFAULT_FILE = Path(__file__).with_name("default_sim.yaml")
-# Not yet (issue 19): `dwd demo --as-built N` passes on robots 0-4 and the residual limits are
-# derived from the healthy residual (docs/safety.md), but on robot 0 the fault suite's
-# `saturation` scenario is not answered (no warning within 2 s; the exact model answers it),
-# and the fault suite must catch on the default robot what it catches today. Until that is
-# resolved the default simulated robot is the description itself; `--as-built SEED` (or a sim
-# config naming `as_built.seed`) builds one as built, and with this True a run's `--seed N`
-# builds robot N (robot 0 by default).
-AS_BUILT_BY_DEFAULT = False
+# The default simulated robot is as built (issue 19): robot N for a run's `--seed N` (robot 0
+# by default), so no figure is a matched-model figure by accident. `--exact-model` (or a sim
+# config with `as_built: none`) is the description itself, for studies and for the tests of
+# the simulator's physics against its own parameters.
+AS_BUILT_BY_DEFAULT = True
 
 
 @dataclass(frozen=True, slots=True)

@@ -20,7 +20,8 @@ tension_limit_n: {min: 5.0, max: 450.0}
 rotor_inertia_kg_m2: 1.0e-3
 # The fault reactions (runtime/robot/safety.py): what sends a module to FREE (zero tension). Every
 # key is optional (these are the defaults); a body module's YAML may set the per-module ones
-# (overtension_*, max_residual_m, estimator_ticks, tension_step_s, limit_margin, saturation_*) for itself.
+# (overtension_*, max_residual_m, estimator_ticks, tension_step_s, limit_margin, saturation_*,
+# stall_share) for itself.
 safety:
   missing_reply_ticks: 3      # a motor silent this many ticks in a row: its modules FREE
   bus_silence_s: 0.02         # every motor silent together (the bus or this computer): FREE after this
@@ -33,6 +34,7 @@ safety:
   limit_margin: 0.05          # q̂ pinned at a limit, the pose beyond it by this share of the range
   saturation_unmet: 0.5       # τ_ref unmet by more than this (N m or N) ...
   saturation_warn_s: 1.0      # ... for this long: a warning, counted
+  stall_share: 0.2            # so is q̂ this share of a range from q_ref at rest, τ_ref met
 motors:
   - {name: m1, can_id: 1, sign: 1, model: RS00}
   - {name: m2, can_id: 2, sign: -1, model: RS00}   # mounted mirrored: winds the other way

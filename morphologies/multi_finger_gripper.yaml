@@ -108,8 +108,8 @@ tension_limit_n: {min: 5.0, max: 150.0}
 # largest residual a healthy as-built robot (robots 0-4, friction up to twice the paper's)
 # showed where the monitor checks it, rounded up to 0.5 mm, never under 1 mm; measured with
 #   dwd demo --as-built N --json      (health.<module>.residual_mm.max, N = 0..4)
-# Largest healthy residual: 0 (one wire, one master: explained at every pose the
-# range holds), so the 1 mm floor.
+# Largest healthy residual: 0.22 mm (robot 2, since its estimator models the wire stretch;
+# before, 0: one wire, one master, explained at every pose), so the 1 mm floor.
 safety: {max_residual_m: 0.001}
 calibration:
   method: joint_limit           # the bands hold the fingers fully open

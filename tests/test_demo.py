@@ -47,7 +47,7 @@ def test_the_whole_scenario_passes_every_phase(tmp_path):
     assert all(p["sim_s"] > 0 and p["wall_s"] > 0 for p in phases)
     # each module's limit was derived as twice the largest healthy residual of robots 0-4 as
     # built (docs/safety.md): the default robot uses at most half of it
-    assert out["as_built"] is None  # the default robot (dwd_sim's AS_BUILT_BY_DEFAULT)
+    assert out["as_built"] == 0  # the default robot: robot 0 as built (AS_BUILT_BY_DEFAULT)
     for name, h in out["health"].items():
         manifest = json.loads((GENERATED / name / "manifest.json").read_text())
         limit_mm = 1000 * manifest["params"].get("safety", {}).get("max_residual_m", 0.005)

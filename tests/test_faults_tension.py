@@ -6,9 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dwd_codegen.calibration_check import MOTOR_FRICTION_NM, WDU_FRICTION_N, WDU_FRICTION_PER_N
 from dwd_lab.bench_faults import default_modules
 from dwd_lab.fault_scenarios import Context, joint_load
 from dwd_lab.fault_suite import fault_sim_config, ready
+from dwd_sim.sim_config import SimConfig
 from runtime.robot.states import State
 from runtime.session.opening import RunOptions, open_session
 from tests.conftest import END_EFFECTORS, GENERATED
@@ -63,6 +65,10 @@ def test_measured_tension_follows_the_true_one_past_the_motors_limit(ee, generat
     assert reported.max() <= f_max + 1.0  # the motor's own torque field never shows it
     k = int(true.argmax())
     assert measured[k] == pytest.approx(true[k], rel=0.25)  # the inertia term does
-    # holding still: the measured tension is the wire's, within the Wire Detach Units' and
-    # the gearbox's friction between the motor and the module
-    assert len(steady) > 50 and np.nanmax(np.abs(steady[:, 0] - steady[:, 1])) < 10.0
+    # holding still: the measured tension is the wire's, within the friction of the two Wire
+    # Detach Units and the gearbox between the motor and the module, as the simulated robot
+    # may be built (up to twice the paper's band: robot 0's is 10.4 N at 37 N)
+    t = float(np.nanmax(steady[:, 0]))
+    band = SimConfig.load().as_built.friction_scale[1] * (
+        2 * (WDU_FRICTION_N + WDU_FRICTION_PER_N * t) + MOTOR_FRICTION_NM / r)
+    assert len(steady) > 50 and np.nanmax(np.abs(steady[:, 0] - steady[:, 1])) < band

@@ -141,16 +141,16 @@ def test_the_robot_is_fixed_by_its_seed_and_reported():
             assert 1.0 <= as_built.friction_scale(c, what) <= 2.0
 
 
-def test_the_default_robot_is_the_exact_model_until_as_built_is_the_default():
-    """Not yet as built by default (dwd_sim/sim_config.py AS_BUILT_BY_DEFAULT: the fault
-    suite's saturation scenario on robot 0): a run's seed alone builds the description;
-    --as-built SEED builds that robot."""
+def test_the_default_robot_is_as_built():
+    """The default simulated robot is robot 0 as built; a run's seed alone builds that robot;
+    the exact model only when asked for."""
     from dwd_sim import sim_config
 
-    assert sim_config.AS_BUILT_BY_DEFAULT is False
-    assert SimConfig.load().as_built is None
-    assert SimConfig.load(None, None, run_seed=4).as_built is None
+    assert sim_config.AS_BUILT_BY_DEFAULT is True
+    assert SimConfig.load().as_built.seed == 0
+    assert SimConfig.load(None, None, run_seed=4).as_built.seed == 4
     assert SimConfig.load(None, 3).as_built.seed == 3
+    assert SimConfig.load(None, "none").as_built is None
 
 
 def test_a_run_seed_picks_the_robot_unless_one_is_named(tmp_path, monkeypatch):

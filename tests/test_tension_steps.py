@@ -16,6 +16,7 @@ Measured on the simulator's truth: the module stays in CONTROL and its jaws
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from dwd_lab.bench_faults import default_modules
@@ -53,3 +54,17 @@ def test_closing_on_nothing_and_opening_is_no_fault(ee, robot):
         # the grasp closed it well into its range, the opening took it back out by half of that
         assert ((closed - m.body.q_lo) > 0.5 * span).all(), closed
         assert ((closed - opened) > 0.5 * (closed - m.body.q_lo)).all(), (closed, opened)
+
+
+def test_the_window_forgets_a_step_after_its_ticks_and_ignores_missing_pulls():
+    from runtime.robot.safety_checks import StepStretch
+
+    w = StepStretch(n_wires=2, ticks=3)
+    now = np.array([10.0, 5.0])
+    w.add(np.array([60.0, 5.0]), [float("nan"), 4.0])  # the step's tick; a reply missing
+    lo, hi = w.extremes(now)
+    assert list(lo) == [10.0, 4.0] and list(hi) == [60.0, 5.0]
+    for _ in range(3):
+        w.add(now, [12.0, 5.0])
+    lo, hi = w.extremes(now)  # three ticks on: the 60 N is gone, the pulls stay
+    assert list(lo) == [10.0, 5.0] and list(hi) == [12.0, 5.0]

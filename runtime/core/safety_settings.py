@@ -43,16 +43,20 @@ class SafetySettings:
     max_residual_m: float = 0.005
     #: ... or the estimator not converged, for this many ticks in a row: that module FREE
     estimator_ticks: int = 3
-    #: both checks above allow the stretch between the tensions applied over this long and
-    #: the one applied now: a wire keeps its old stretch until the rotor has turned
+    #: both checks above allow the stretch between the tensions of this long (applied, and
+    #: shown by the rotors' motion) and the one applied now: a wire keeps its old stretch
+    #: until the rotor has turned, and a rotor snaps a slack wire taut
     tension_step_s: float = 0.05
     #: q̂ pinned at a joint limit while the wires put the pose beyond it by more than this
     #: fraction of the master's range: that module FREE
     limit_margin: float = 0.05
     #: the QP leaves more than this of τ_ref unmet (N m or N, the master's unit) ...
     saturation_unmet: float = 0.5
-    #: ... for this long: a warning (counted), repeated every such interval
+    #: ... for this long: a warning (counted), repeated every such interval; so is q̂ staying
+    #: further than this share of a master's range from a q_ref at rest while the QP meets τ_ref (a
+    #: load holds the module, or a wire is slack: nothing else in the motors' data shows it)
     saturation_warn_s: float = 1.0
+    stall_share: float = 0.2
 
 
 #: (minimum, maximum, integer) per key: what the YAML and a manifest may say
@@ -68,12 +72,13 @@ LIMITS: dict[str, tuple[float, float, bool]] = {
     "limit_margin": (0.0, 1.0, False),
     "saturation_unmet": (0.0, 1000.0, False),
     "saturation_warn_s": (0.01, 600.0, False),
+    "stall_share": (0.0, 1.0, False),
 }
 UNIT_KEYS = frozenset(f.name for f in fields(SafetySettings))
 #: the keys a body module may set for itself (the others are the motors' and the bus's)
 MODULE_KEYS = frozenset({"overtension_margin_n", "overtension_ticks", "max_residual_m",
                          "estimator_ticks", "tension_step_s", "limit_margin", "saturation_unmet",
-                         "saturation_warn_s"})
+                         "saturation_warn_s", "stall_share"})
 assert set(LIMITS) == UNIT_KEYS
 
 

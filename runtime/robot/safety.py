@@ -16,14 +16,18 @@ module freed here sends zero torque on the very next exchange. Thresholds are
   that module;
 - q̂ pinned at a joint limit while the wires put the pose beyond it by more
   than `limit_margin` of the range (a pose no joint can take): that module.
-  Both allow the stretch of a tension step applied within `tension_step_s`;
+  Both allow the stretch of the tensions of the last `tension_step_s` (a step,
+  a slack wire snapped taut; `runtime.robot.safety_checks`);
 - a bus error that loses frames or stops the bus (bus-off, error-passive, a
   receive overflow, `recv` failing, a send that failed): every module. The
   driver goes on sending every tick (zero torque), and the operator is told
   when the bus answers again. A plain error frame (the controller retransmits
   the frame) is a warning, counted: what it costs shows as missing replies;
 - the QP leaving more than `saturation_unmet` of τ_ref unmet for
-  `saturation_warn_s` (position mode): a warning, counted.
+  `saturation_warn_s` (position mode): a warning, counted; so is q̂ staying
+  more than `stall_share` of a range from a q_ref at rest that long, not closing
+  in, while the QP meets τ_ref (a load holds the module, or a wire is slack: the motors'
+  data shows nothing else of it).
 
 The monitor only decides; the modules' own state machines do the freeing (and
 say why), so a fault is exactly a FREE request with a reason. Each answer is
@@ -102,10 +106,12 @@ class _ModuleWatch:
     overtension: _Streak = field(default_factory=_Streak)
     estimator: _Streak = field(default_factory=_Streak)
     saturated_since: float | None = None
+    stalled_since: float | None = None
+    stalled_off: float = 0.0  # q̂'s distance from q_ref (share of the range) when it began
     #: per wire (motor index, sign, f_max) as plain numbers: the per-tick check is a few
     #: floats, where numpy's per-call overhead would cost more than the arithmetic
     wires: tuple[tuple[int, float, float], ...] = ()
-    steps: StepStretch | None = None  # the tensions applied lately (a step's stretch)
+    steps: StepStretch | None = None  # the wires' tensions lately (the stretch they allow)
 
 
 class SafetyMonitor:
@@ -241,7 +247,9 @@ class SafetyMonitor:
             w = self.watch(m)
             self._overtension(m, w, t_s)
             if m.stepped and (m.state is State.CONTROL or m.calibrated):
-                w.steps.add(m.control.step.input("f_applied"))
+                pull = self.tension.pull_n
+                w.steps.add(m.control.step.input("f_applied"),
+                            [max(pull[i] * sign, 0.0) for i, sign, _ in w.wires])
                 if self._estimator(m, w, t_s) or self._limits(m, w, t_s, result):
                     continue
                 if m.state is State.CONTROL:
@@ -301,18 +309,36 @@ class SafetyMonitor:
 
     def _saturation(self, m: AttachedModule, w: _ModuleWatch, t_s: float) -> None:
         s, c = w.settings, m.control
-        unmet = max(abs(x) for x in c.out.tau_unmet.tolist())  # floats: a few masters a tick
-        if unmet <= s.saturation_unmet or c.step.input("tension_mode")[0] == 1.0:
-            w.saturated_since = None
+        if c.step.input("tension_mode")[0] == 1.0:
+            w.saturated_since = w.stalled_since = None
             return
-        if w.saturated_since is None:
+        unmet = max(abs(x) for x in c.out.tau_unmet.tolist())  # floats: a few masters a tick
+        if unmet <= s.saturation_unmet:
+            w.saturated_since = None
+        elif w.saturated_since is None:
             w.saturated_since = t_s
         elif t_s - w.saturated_since >= s.saturation_warn_s:
-            self.warnings += 1
+            self._warn(m, t_s, f"the tensions cannot meet τ_ref (unmet {unmet:.2f}) for "
+                               f"{s.saturation_warn_s:g} s")
             w.saturated_since = t_s  # warn again after another interval
-            self.notes(Note(t_s, m.name, "saturated",
-                            f"{m.name}: the tensions cannot meet τ_ref (unmet {unmet:.2f}) for "
-                            f"{s.saturation_warn_s:g} s", Level.WARN))
+        still = w.saturated_since is None and not c.dq_ref.any()  # q_ref has arrived
+        off = np.abs(c.q_ref - c.out.q_hat) / (c.q_hi - c.q_lo) if still else None
+        worst = -1.0 if off is None else float(off.max())
+        if not worst > s.stall_share:
+            w.stalled_since = None
+        elif w.stalled_since is None or worst < w.stalled_off - s.stall_share / 2:
+            w.stalled_since, w.stalled_off = t_s, worst  # (again) while it still closes in
+        elif t_s - w.stalled_since >= s.saturation_warn_s:
+            k = int(off.argmax())
+            master = m.body.masters[k]
+            self._warn(m, t_s, f"q̂ stays {off[k] * (master.hi - master.lo):.3g} {master.unit} "
+                               f"from q_ref on {master.name} for {s.saturation_warn_s:g} s while "
+                               "the tensions meet τ_ref: a load holds it, or a wire is slack")
+            w.stalled_since = t_s
+
+    def _warn(self, m: AttachedModule, t_s: float, what: str) -> None:
+        self.warnings += 1
+        self.notes(Note(t_s, m.name, "saturated", f"{m.name}: {what}", Level.WARN))
 
     # ------------------------------------------------------------------ freeing
 
@@ -326,7 +352,7 @@ class SafetyMonitor:
         w = self.watch(m)
         w.overtension.clear()
         w.estimator.clear()
-        w.saturated_since = None
+        w.saturated_since = w.stalled_since = None
 
 
 def _describe(e: object) -> str:

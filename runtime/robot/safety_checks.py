@@ -13,16 +13,18 @@ torque its command makes from then on), and dω/dt is the difference of the two
 replies' velocities over the time between them. The gearbox's friction is in
 τ's share too (a few newtons on the 16 mm pulley), well inside any margin.
 
-A tension step. The estimator stretches each wire by the tension its motor
-now applies, but the wire keeps the old tension's stretch until the rotor (most
-of a gripper's inertia) has turned: for about 20 ms after a step the lengths
-are off by the stretch between the two tensions (a gripper opened from its top
-level: 1.5-2.7 mm on the 1 mm limit; docs/safety.md). `StepStretch` keeps the
-tensions applied over the last `tension_step_s`, and the checks allow the
-stretch between those and the one applied now: a tension the controller itself
-commanded, never more. The rotors' motion (`TensionEstimate`) would say the same
-in principle, but it under-reads a step by a third while the reply's latency
-mixes two torques into one interval.
+A wire's tension the motor did not apply. The estimator stretches each wire by
+the tension its motor applies now, but a wire keeps its old stretch until the
+rotor (most of a gripper's inertia) has turned: for about 20 ms after a step
+the lengths are off by the stretch between the two tensions (a gripper opened
+from its top level: 1.5-2.7 mm on a 1 mm limit). And a wire gone slack (a load
+pushed the module faster than its motor winds in) is snapped taut by the rotor's
+momentum: 45-50 N for a few ticks under a 10 N command, 1.5 mm. `StepStretch`
+keeps, over the last `tension_step_s`, the tensions applied and those the rotors'
+motion shows (`TensionEstimate`: it under-reads a step by up to a third, the
+reply's latency mixing two torques into one interval, so it does not replace
+the applied ones), and the checks allow the stretch between the extremes of
+those and the one applied now (docs/safety.md).
 
 Limits. The estimator holds q̂ inside the joint ranges, so a pose no joint
 can take (a wire that slipped, a turn count lost) shows as q̂ pinned at a
@@ -78,26 +80,29 @@ class TensionEstimate:
 
 
 class StepStretch:
-    """One module's applied tensions over the last few ticks, and the stretch a step allows."""
+    """One module's wire tensions over the last few ticks (applied, and shown by the rotors'
+    motion), and the stretch they allow."""
 
     def __init__(self, n_wires: int, ticks: int) -> None:
-        self._f = np.full((max(1, ticks), n_wires), np.nan)
+        self._f = np.full((2 * max(1, ticks), n_wires), np.nan)
         self._k = 0
 
-    def add(self, applied: np.ndarray) -> None:
-        """Once per tick the module stepped: the tensions its wires were measured under."""
+    def add(self, applied: np.ndarray, pulled: list[float]) -> None:
+        """Once per tick the module stepped: the tensions its wires were measured under, and
+        what the rotors' motion says they pulled (NaN: a reply missing)."""
         self._f[self._k] = applied
-        self._k = (self._k + 1) % len(self._f)
+        self._f[self._k + 1] = pulled
+        self._k = (self._k + 2) % len(self._f)
 
     def extremes(self, applied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per wire, the least and the greatest tension applied over the window (and now)."""
+        """Per wire, the least and the greatest tension over the window (and applied now)."""
         lo = np.fmin(np.nanmin(self._f, axis=0, initial=np.inf), applied)
         hi = np.fmax(np.nanmax(self._f, axis=0, initial=-np.inf), applied)
         return lo, hi
 
     def allowance_m(self, control: ControlStep) -> float:
-        """How far the lengths at q̂ move between the tensions applied now and those applied
-        over the window (the 2-norm, as the estimator's residual)."""
+        """How far the lengths at q̂ move between the tensions applied now and the window's
+        extremes (the 2-norm, as the estimator's residual)."""
         q, applied = control.out.q_hat, control.step.input("f_applied")
         now = control.lengths(q, applied)
         return max(float(np.linalg.norm(control.lengths(q, f) - now))
