@@ -7,7 +7,8 @@ LOCK := requirements.lock
 UV_VERSION := 0.13.15
 EXTRAS := --extra codegen --extra sim --extra dev
 
-.PHONY: venv generate demo test test-all test-slow test-browser test-latest lint lock bench clean
+.PHONY: venv venv-ray generate demo test test-all test-slow test-ray test-browser test-latest lint lock \
+	bench clean
 
 venv: $(STAMP)
 
@@ -20,6 +21,17 @@ $(STAMP): pyproject.toml $(LOCK)
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	$(PY) -m pip check
 	@touch $(STAMP)
+
+# Ray, an optional extra for sweeps on a cluster (`dwd bench tracking --ray`), locked beside
+# the main lock (the shared packages at its versions) and installed into the same .venv.
+RAY_LOCK := requirements-ray.lock
+RAY_STAMP := $(VENV)/.ray-installed
+venv-ray: $(RAY_STAMP)
+
+$(RAY_STAMP): $(STAMP) $(RAY_LOCK)
+	$(PY) -m pip install --quiet --require-hashes --no-deps -r $(RAY_LOCK)
+	$(PY) -m pip check
+	@touch $(RAY_STAMP)
 
 generate: $(STAMP)
 	$(PY) -m dwd_codegen generate
@@ -37,7 +49,11 @@ test: $(STAMP) generate
 test-slow: $(STAMP) generate
 	$(PY) -m pytest -m slow
 
-test-all: test test-slow
+# The sweep on a local Ray against the same jobs in processes (installs the ray extra).
+test-ray: $(RAY_STAMP) generate
+	DWD_REQUIRE_RAY=1 $(PY) -m pytest -m ray tests/test_bench_tracking_ray.py
+
+test-all: test test-slow test-ray
 
 # The web viewer in headless Chromium (Debian's package, installed when missing); not in `test`.
 test-browser: $(STAMP) generate
@@ -57,6 +73,8 @@ lock:
 	@test -x .venv-lock/bin/uv || { $(PYTHON) -m venv .venv-lock && .venv-lock/bin/pip install --quiet uv==$(UV_VERSION); }
 	.venv-lock/bin/uv pip compile pyproject.toml requirements-tools.in $(EXTRAS) \
 		--universal --python-version 3.11 --generate-hashes --upgrade --quiet -o $(LOCK)
+	.venv-lock/bin/uv pip compile pyproject.toml --extra ray -c $(LOCK) \
+		--universal --python-version 3.11 --generate-hashes --quiet -o $(RAY_LOCK)
 
 bench: $(STAMP) generate
 	$(VENV)/bin/dwd bench compute

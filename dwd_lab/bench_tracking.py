@@ -60,14 +60,20 @@ def _arguments() -> argparse.ArgumentParser:
     ap.add_argument("--estimator", choices=ESTIMATORS, default="declared",
                     help="the estimator's model terms: as the description declares them "
                          "(default), stiff wires, or with wire stretch / radius growth")
-    ap.add_argument("--identify", action="store_true",
-                    help="identify each arm after calibrating (`identify <arm>`: its wires' EA "
-                         "and friction; docs/identification.md), where it applies")
+    ap.add_argument("--identify", nargs="?", const="yes", default="no",
+                    choices=("no", "yes", "both"),
+                    help="identify the rigid arm after calibrating (`identify <arm>`: its "
+                         "wires' EA, friction and moment arms; docs/identification.md); "
+                         "`--identify both`: every job with and without")
     ap.add_argument("--hold", type=float, default=0.5, help="hold time per target (s)")
     ap.add_argument("--steps", type=int, default=15, help="grid steps per joint (paper: 15)")
     ap.add_argument("--continuum", type=int, default=50, help="random continuum-arm targets "
                                                              "(0: skip the continuum arm)")
     ap.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
+    ap.add_argument("--ray", metavar="ADDRESS",
+                    help="run the jobs on a Ray cluster instead (`local`: start one here, "
+                         "`auto` or ray://HOST:PORT: an existing one); needs the ray extra "
+                         "(`make venv-ray`)")
     ap.add_argument("--plot", type=Path, metavar="DIR", help="write PNG plots there "
                                                               "(needs matplotlib)")
     ap.add_argument("--generated", type=Path, default=Path("generated"))
@@ -94,20 +100,30 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--study runs one robot; give one --as-built seed")
     base = {"generated": str(args.generated), "seed": args.seed, "steps": args.steps,
             "hold": args.hold, "random": args.continuum, "estimator": args.estimator,
-            "identify": args.identify,
             "sim_config": args.sim_config, "series": args.plot is not None}
+    idents = {"no": [False], "yes": [True], "both": [False, True]}[args.identify]
     try:
         if args.study:
             named = study_jobs({**base, "rate": args.rate, "as_built": robots[0]})
         else:
-            named = [(_name(r, robot, len(robots) > 1), {**base, "rate": r, "arm": arm,
-                                                         "as_built": robot})
-                     for robot in robots for r in rates
-                     for arm in (RIGID, CONTINUUM) if arm == RIGID or args.continuum]
+            sweep = len(robots) > 1 or len(idents) > 1
+            # identification applies to the rigid arm (the continuum arm calibrates by gravity:
+            # `identify` refuses it), so the continuum arm runs once per robot and rate
+            named = [(_name(r, robot, sweep, ident), {**base, "rate": r, "arm": arm,
+                                                      "as_built": robot, "identify": ident})
+                     for robot in robots for r in rates for ident in idents
+                     for arm in (RIGID, CONTINUUM)
+                     if arm == RIGID or (args.continuum and not ident)]
         if not args.json:
             print(f"{PROG}: {len(named)} run(s) in {min(args.jobs, len(named))} process(es) "
                   "...", file=sys.stderr, flush=True)
-        results = _run_all([job for _, job in named], args.jobs, guarded_job)
+        jobs = [job for _, job in named]
+        if args.ray:
+            from dwd_lab.tracking_ray import run_on_ray
+
+            results = run_on_ray(jobs, args.ray, guarded_job, _done)
+        else:
+            results = _run_all(jobs, args.jobs, guarded_job)
     except DwdError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
@@ -130,8 +146,10 @@ def _robots(ap: argparse.ArgumentParser, args: argparse.Namespace) -> list[int |
     return seeds
 
 
-def _name(rate: float, robot: int | str | None, sweep: bool) -> str:
-    return f"{rate:g} Hz, robot {robot}" if sweep else str(rate)
+def _name(rate: float, robot: int | str | None, sweep: bool, identified: bool) -> str:
+    if not sweep:
+        return str(rate)
+    return f"{rate:g} Hz, robot {robot}" + (", identified" if identified else "")
 
 
 def _run_all(jobs: list[dict], n: int, work: Callable[[dict], dict]) -> list[dict]:
@@ -266,3 +284,8 @@ def _print(run: dict) -> None:
               f"q̂ {c['rmse']['qref_vs_qhat']}, q_ref vs q {c['rmse']['qref_vs_q']} rad (bending "
               f"masters), extension |q − q̂| ≤ {c.get('prismatic_error_mm_max')} mm; "
               f"{c['wall_s']:g} s wall")
+        u = c.get("units")
+        if u:
+            print(f"  continuum arm against its units' truth: each unit vs q̂ {u['units_vs_qhat']}"
+                  f" rad, each unit vs its master's true mean (the equal-angle assumption) "
+                  f"{u['units_vs_equal_angle']} rad")

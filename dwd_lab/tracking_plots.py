@@ -1,5 +1,6 @@
 """PNG plots of `dwd bench tracking`: q_ref, q̂ and q against time (as the paper's figure),
-each RMSE and the overshoot against the control rate, and the model-error study.
+each RMSE and the overshoot against the control rate, the model-error study, and a sweep's
+error per robot as built, with and without identification.
 
 matplotlib is a development dependency; the robot computer never needs it.
 """
@@ -31,15 +32,58 @@ def write_plots(runs: list[dict], folder: Path,
                 study: list[tuple[str, dict]] | None = None) -> list[Path]:
     plt = _pyplot()
     folder.mkdir(parents=True, exist_ok=True)
-    written = [_time_series(plt, run, folder) for run in runs if run.get("series")]
+    rigid = [r for r in runs if "paper_measure" in r]
+    sweep = len({(str(r.get("as_built")), bool(r.get("identify"))) for r in rigid}) > 1
+    written = [_time_series(plt, run, folder, sweep) for run in runs if run.get("series")]
     if study is not None:
         written.append(_study(plt, study, folder))
+    elif sweep:
+        written.append(_per_robot(plt, rigid, folder))
     elif len(runs) > 1:
         written.append(_versus_rate(plt, runs, folder))
     return written
 
 
-def _time_series(plt: Any, run: dict, folder: Path) -> Path:
+def _per_robot(plt: Any, runs: list[dict], folder: Path) -> Path:
+    """Per robot as built, per rate: the paper's measure (target vs q after each hold) and
+    q vs q̂, with and without identification."""
+    rates = sorted({r["rate_hz"] for r in runs}, reverse=True)
+    robots = sorted({str(r["as_built"]) for r in runs})
+    fig, axes = plt.subplots(1, len(rates), figsize=(6.5 * len(rates), 5.4), squeeze=False)
+    x = np.arange(len(robots))
+    bars = [("target_vs_q", False, "target vs q, description", "tab:red", None),
+            ("target_vs_q", True, "target vs q, identified", "tab:red", "//"),
+            ("q_vs_qhat", False, "q vs q̂, description", "tab:blue", None),
+            ("q_vs_qhat", True, "q vs q̂, identified", "tab:blue", "//")]
+    for ax, rate in zip(axes[0], rates, strict=True):
+        for j, (key, ident, label, color, hatch) in enumerate(bars):
+            by = {str(r["as_built"]): r["paper_measure"]["after_hold"][key] for r in runs
+                  if r["rate_hz"] == rate and bool(r.get("identify")) == ident}
+            if not by:
+                continue
+            ax.bar(x + (j - 1.5) * 0.2, [by.get(k, np.nan) for k in robots], width=0.2,
+                   color=color, alpha=0.55 if ident else 0.9, hatch=hatch, label=label)
+        lines = (((0.04, "--", "aim at 500 Hz, identified: target vs q"),
+                  (0.02, ":", "aim at 500 Hz, identified: q vs q̂")) if rate >= 500 else
+                 ((0.177, "--", "paper: target vs q"), (0.087, ":", "paper: q vs q̂")))
+        for level, style, what in lines:
+            ax.axhline(level, ls=style, lw=1.0, color="k", label=what)
+        n = next(r["targets"] for r in runs if r["rate_hz"] == rate)
+        ax.set_title(f"rigid arm at {rate:g} Hz, {n} grid targets", fontsize=9)
+        ax.set_xticks(x, [f"robot {k}" for k in robots])
+        ax.grid(alpha=0.3, axis="y")
+    axes[0, 0].set_ylabel("RMSE after each hold [rad]")
+    for ax in axes[0]:
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
+    fig.suptitle("robots as built, without and with identification", fontsize=11)
+    fig.tight_layout()
+    path = folder / "tracking_per_robot.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _time_series(plt: Any, run: dict, folder: Path, sweep: bool = False) -> Path:
     """Joint 1 and joint 2 (q_ref, q̂, q), then the errors, whole run and its first seconds."""
     series = {k: np.array(v) for k, v in run["series"].items()}
     t = series["t"] - series["t"][0]
@@ -72,7 +116,9 @@ def _time_series(plt: Any, run: dict, folder: Path) -> Path:
                  f"q vs q̂ {r['q_vs_qhat']}, q_ref vs q̂ {r['qref_vs_qhat']}, q_ref vs q "
                  f"{r['qref_vs_q']} rad (paper at ~50 Hz: 0.087, 0.145, 0.177)")
     fig.tight_layout()
-    path = folder / f"tracking_{run['rate_hz']:g}hz.png"
+    which = (f"_robot{run.get('as_built')}".replace(" ", "_")
+             + ("_identified" if run.get("identify") else "")) if sweep else ""
+    path = folder / f"tracking_{run['rate_hz']:g}hz{which}.png"
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

@@ -66,6 +66,32 @@ def _ready(s: Any, arm: str, estimator: str, identify: bool = False) -> tuple[An
     return m, said
 
 
+class UnitTruth:
+    """A module with more joints than masters (the continuum arm: seven units share each
+    bending master) is estimated under the equal-angle assumption, q̂ for every unit. Against
+    the units' own truth: each unit's angle against q̂ (what the estimate is worth unit by
+    unit) and against its master's true mean (how far the assumption itself is off)."""
+
+    def __init__(self, rev: np.ndarray) -> None:
+        self.rev = rev
+        self.vs_qhat = self.vs_mean = 0.0
+        self.n = 0
+
+    def add(self, truth: Any, q_hat: np.ndarray) -> None:
+        master = np.asarray(truth.names.joint_master)
+        keep = self.rev[master]
+        if np.count_nonzero(keep) <= np.count_nonzero(self.rev):  # a joint per master
+            return
+        unit = np.asarray(truth.joint_as_master)[keep]
+        self.vs_qhat += float(np.sum((unit - q_hat[master[keep]]) ** 2))
+        self.vs_mean += float(np.sum((unit - np.asarray(truth.q_master)[master[keep]]) ** 2))
+        self.n += int(np.count_nonzero(keep))
+
+    def figures(self) -> dict:
+        return {"units_vs_qhat": round(float(np.sqrt(self.vs_qhat / self.n)), 4),
+                "units_vs_equal_angle": round(float(np.sqrt(self.vs_mean / self.n)), 4)}
+
+
 def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random: int,
                 hold_s: float, keep_series: bool, estimator: str = "declared",
                 identify: bool = False) -> dict:
@@ -82,6 +108,7 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
         prismatic: list[float] = []
         residual: list[float] = []
         ticks, truth_next = [0], [None]
+        units = UnitTruth(rev)
 
         def observe(t_s: float, result: Any) -> None:
             # In lock-step the plant advances once a tick's commands are all in, so the truth
@@ -92,14 +119,14 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
                 return
             ticks[0] += 1
             residual.append(float(m.control.out.residual_m[0]))
-            q_true = truth_next[0]
-            if q_true is not None:
-                q_hat = m.control.out.q_hat
+            truth = truth_next[0]
+            if truth is not None:
+                q_true, q_hat = truth.q_master, m.control.out.q_hat
                 log.sample(t_s, m.control.q_ref[rev], q_hat[rev], q_true[rev])
                 if not rev.all():
                     prismatic.append(float(np.max(np.abs(q_true[~rev] - q_hat[~rev]))))
-            truth_next[0] = None if (ticks[0] + 1) % every else np.array(
-                s.world.truth().modules[arm].q_master)
+                units.add(truth, q_hat)
+            truth_next[0] = None if (ticks[0] + 1) % every else s.world.truth().modules[arm]
 
         s.loop.observers.append(observe)
         lo, hi = m.body.q_lo, m.body.q_hi
@@ -121,7 +148,8 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
     out = {"module": arm, "rate_hz": opts.rate_hz, "seed": opts.seed,
            "sim_config": None if opts.sim_config is None else str(opts.sim_config),
            "as_built": "exact model" if robot is None else robot,
-           "estimator": estimator, "identified": identified, "targets": len(targets),
+           "estimator": estimator, "identify": identify, "identified": identified,
+           "targets": len(targets),
            "order": GRID_ORDER.format(n=round(np.sqrt(len(targets)))) if n_random == 0
            else f"{n_random} random targets, uniform in the middle 80 % of every range "
                 f"(seed {opts.seed})",
@@ -142,6 +170,8 @@ def run_targets(opts: RunOptions, arm: str, targets: np.ndarray | None, n_random
            "sim_s": round(sim_s, 1), "wall_s": round(time.perf_counter() - wall0, 1)}
     if prismatic:
         out["prismatic_error_mm_max"] = round(1000 * max(prismatic), 2)
+    if units.n:
+        out["units"] = units.figures()
     if keep_series:
         out["series"] = {k: np.array(v).tolist() for k, v in log.series.items()}
     return out

@@ -154,6 +154,10 @@ def test_a_short_run_gives_the_issues_json(capsys, generated):
     c = doc["continuum"]
     assert c["module"] == "continuum_arm" and c["targets"] == 2
     assert 0 < c["rmse"]["q_vs_qhat"] < 0.05 and 0 < c["rmse"]["qref_vs_q"] < 0.1
+    # against its units' truth: each unit's error to q̂ is its master's plus how unequal the
+    # units are (the cross term sums to zero over a master's units), so never below the latter
+    u = c["units"]
+    assert 0 < u["units_vs_equal_angle"] <= u["units_vs_qhat"] + 1e-4, u
 
 
 def test_a_failed_study_variant_is_a_row_and_exit_1(monkeypatch, capsys):
@@ -203,3 +207,35 @@ def test_a_failed_rate_job_is_a_row_and_the_finished_ones_are_printed(monkeypatc
     assert all(r["rmse"]["qref_vs_q"] == 0.003 for r in runs)
     assert all("not settled" in r["continuum"]["failed"] for r in runs)
     assert "continuum_arm: wait settled continuum_arm: not settled" in err
+
+
+def test_a_sweep_with_and_without_identification_is_a_job_each_and_a_plot(monkeypatch, capsys,
+                                                                          tmp_path):
+    """`--as-built 0,1 --identify both`: every robot with and without identification (the
+    continuum arm once per robot: identification refuses it), one row each, and the plot of
+    the error per robot."""
+    from dwd_lab import bench_tracking, tracking_run
+
+    jobs = []
+
+    def fake_run(job):
+        jobs.append(job)
+        err = 0.004 if job["identify"] else 0.04
+        pm = {"target_vs_q": err, "q_vs_qhat": err / 2}
+        return {"module": job["arm"], "rate_hz": job["rate"], "wall_s": 0.0, "targets": 4,
+                "as_built": job["as_built"], "identify": job["identify"],
+                "rmse": {"q_vs_qhat": err, "qref_vs_qhat": err, "qref_vs_q": err},
+                "paper_measure": {"after_hold": pm, "over_hold": pm}}
+
+    monkeypatch.setattr(tracking_run, "run_job", fake_run)
+    argv = ["--as-built", "0,1", "--identify", "both", "--continuum", "1", "--jobs", "1",
+            "--json", "--plot", str(tmp_path), "--generated", str(GENERATED)]
+    assert bench_tracking.main(argv) == 0
+    runs = json.loads(capsys.readouterr().out)["runs"]
+    assert [(r["as_built"], r["identify"]) for r in runs] == [(0, False), (0, True),
+                                                             (1, False), (1, True)]
+    assert [("continuum" in r) for r in runs] == [True, False, True, False]
+    assert sorted((j["arm"], j["as_built"], j["identify"]) for j in jobs) == sorted(
+        [("rigid_arm", s, i) for s in (0, 1) for i in (False, True)]
+        + [("continuum_arm", s, False) for s in (0, 1)])
+    assert (tmp_path / "tracking_per_robot.png").stat().st_size > 10_000
