@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 
 from dwd_lab.demo_health import Health
-from dwd_sim.sim_config import SimConfig
 from runtime.core.errors import ConfigError, DwdError
 from runtime.core.exits import run_verb
 from runtime.core.notes import Note
@@ -95,6 +94,7 @@ class Grader:
         self.session: Session | None = None
         self._truth: Any = None
         self.health = Health()  # residuals and true tensions of every module in CONTROL
+        self.robot: int | None = None  # the simulator's as-built seed (None: the exact model)
 
     @property
     def current(self) -> Phase | None:
@@ -261,6 +261,7 @@ def run_demo(opts: RunOptions, script: Path, echo: bool = True) -> tuple[int, Gr
         if s.world is None:
             raise DwdError("dwd demo needs the simulator (its grading reads the truth)")
         grader.session = s
+        grader.robot = s.world.as_built()
         s.loop.observers.append(grader.observe)
         if opts.bus != "sim":
             s.start_thread()
@@ -278,12 +279,6 @@ def run_demo(opts: RunOptions, script: Path, echo: bool = True) -> tuple[int, Gr
     if code == 0 and not all(p.ok for p in grader.phases):
         code = 1
     return code, grader
-
-
-def _robot(opts: RunOptions) -> int | str:
-    """The simulated robot the demo ran on: its as-built seed, or "none" (the exact model)."""
-    built = SimConfig.load(opts.sim_config, opts.as_built, run_seed=opts.seed).as_built
-    return "none" if built is None else built.seed
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -309,7 +304,8 @@ def main(argv: list[str] | None = None) -> int:
             code, grader = run_demo(opts, args.script or shipped, echo=not args.json)
         rrd = str(opts.record) if opts.record is not None else None
         if args.json:
-            print(json.dumps({"rrd": rrd, "seed": args.seed, "as_built": _robot(opts),
+            robot = "none" if grader.robot is None else grader.robot
+            print(json.dumps({"rrd": rrd, "seed": args.seed, "as_built": robot,
                               "health": grader.health.figures(), "phases": [
                 {"name": p.title, "kind": p.kind, "ok": p.ok, "sim_s": p.sim_s,
                  "wall_s": p.wall_s, "reason": p.reason, **p.figures}

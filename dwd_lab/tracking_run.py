@@ -76,16 +76,20 @@ class UnitTruth:
         self.rev = rev
         self.vs_qhat = self.vs_mean = 0.0
         self.n = 0
+        self._of: np.ndarray | None = None  # per revolute unit, its master (the names' order)
+        self._keep: np.ndarray | None = None
 
     def add(self, truth: Any, q_hat: np.ndarray) -> None:
-        master = np.asarray(truth.names.joint_master)
-        keep = self.rev[master]
-        if np.count_nonzero(keep) <= np.count_nonzero(self.rev):  # a joint per master
+        if self._keep is None:
+            master = np.asarray(truth.names.joint_master)
+            self._keep = self.rev[master]
+            self._of = master[self._keep]
+        if len(self._of) <= np.count_nonzero(self.rev):  # a joint per master: nothing to add
             return
-        unit = np.asarray(truth.joint_as_master)[keep]
-        self.vs_qhat += float(np.sum((unit - q_hat[master[keep]]) ** 2))
-        self.vs_mean += float(np.sum((unit - np.asarray(truth.q_master)[master[keep]]) ** 2))
-        self.n += int(np.count_nonzero(keep))
+        unit = np.asarray(truth.joint_as_master)[self._keep]
+        self.vs_qhat += float(np.sum((unit - q_hat[self._of]) ** 2))
+        self.vs_mean += float(np.sum((unit - np.asarray(truth.q_master)[self._of]) ** 2))
+        self.n += len(self._of)
 
     def figures(self) -> dict:
         return {"units_vs_qhat": round(float(np.sqrt(self.vs_qhat / self.n)), 4),

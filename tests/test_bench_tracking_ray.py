@@ -16,10 +16,15 @@ from dwd_lab import bench_tracking
 
 pytestmark = [pytest.mark.ray, pytest.mark.usefixtures("generated")]
 
-if os.environ.get("DWD_REQUIRE_RAY"):
-    import ray  # noqa: F401  (make test-ray: a missing extra is a failure, not a skip)
-else:
-    pytest.importorskip("ray", reason="the ray extra is not installed (make test-ray)")
+
+
+@pytest.fixture(autouse=True)
+def _ray_installed() -> None:
+    """Asked for only when a test here runs (`-m ray`), not when the fast suite collects."""
+    if os.environ.get("DWD_REQUIRE_RAY"):
+        import ray  # noqa: F401  (make test-ray: a missing extra is a failure, not a skip)
+    else:
+        pytest.importorskip("ray", reason="the ray extra is not installed (make test-ray)")
 
 SWEEP = ["--as-built", "0,1", "--steps", "2", "--hold", "0.3", "--continuum", "0", "--json"]
 

@@ -277,6 +277,7 @@ class SafetyMonitor:
     def _estimator(self, m: AttachedModule, w: _ModuleWatch, t_s: float) -> bool:
         s, out = w.settings, m.control.out
         residual = float(out.residual_m[0])
+        # the step allowance costs a few length evaluations: only past the limit itself
         if out.converged[0] == 1.0 and (residual <= s.max_residual_m or residual <= (
                 s.max_residual_m + w.steps.allowance_m(m.control))):
             w.estimator.clear()
@@ -295,7 +296,9 @@ class SafetyMonitor:
         if float(m.control.out.residual_m[0]) <= LIMIT_CHECK_FROM * s.max_residual_m:
             return False
         theta = np.array([result.feedback[i].position_rad for i in m.wiring.motor_index])
-        past = beyond_limits(m.control, theta, w.steps)
+        past = beyond_limits(m.control, theta)
+        if past is not None and past.max() > s.limit_margin:  # unless a step's stretch explains it
+            past = beyond_limits(m.control, theta, w.steps)
         if past is None or not past.max() > s.limit_margin:
             return False
         k = int(past.argmax())
@@ -323,7 +326,7 @@ class SafetyMonitor:
             w.saturated_since = t_s  # warn again after another interval
         still = w.saturated_since is None and not c.dq_ref.any()  # q_ref has arrived
         off = np.abs(c.q_ref - c.out.q_hat) / (c.q_hi - c.q_lo) if still else None
-        worst = -1.0 if off is None else float(off.max())
+        worst = 0.0 if off is None else float(off.max())  # moving: not measured, no stall
         if not worst > s.stall_share:
             w.stalled_since = None
         elif w.stalled_since is None or worst < w.stalled_off - s.stall_share / 2:

@@ -116,7 +116,8 @@ def beyond_limits(control: ControlStep, theta: np.ndarray,
     None when q̂ sits on no limit (then it explains the lengths as well as any
     pose can). One Gauss-Newton step from q̂ on the measured lengths, with G by
     central differences of the module's own length function. With `steps`, the
-    least of the reaches under the tensions applied now and over its window.
+    least of the reaches under the tensions applied now and the window's extremes
+    (three times the work: the monitor asks only when the applied ones go past).
     """
     out = control.out
     lo, hi = control.q_lo, control.q_hi
